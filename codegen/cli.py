@@ -276,15 +276,29 @@ def build_image(args, config, out: Path, target: str, bench: bool = False, numer
     layout, info = generate(args, config, out / "gen", numeric, fls_eval, profiled)
     inputs = record_bench_inputs(build_scenario(config), layout) if bench else None
     write_glue(out / "gen", layout, inputs)
-    elf = make(out / "gen", out / "build", TARGETS[target], bench)
-    size = sizes(elf, TARGETS[target])
-    size["stack_bytes"] = stack_reserve(TARGETS[target], step_stack(out / "build", layout["prefix"]))
+    spec = TARGETS[target]
+
+    def build(defines: tuple[str, ...]) -> tuple[Path, dict]:
+        elf = make(out / "gen", out / "build", spec, bench, defines)
+        size = sizes(elf, spec)
+        size["stack_bytes"] = stack_reserve(spec, step_stack(out / "build", layout["prefix"]))
+        return elf, size
+
+    try:
+        elf, size = build(())
+    except ConfigError:                # the linker's overflow: on the AVR, try the small image first
+        if target != "atmega328p":
+            raise
+        elf, size = None, None
+    small_code = target == "atmega328p" and (size is None or size["flash_bytes"] > spec.flash_bytes)
+    if small_code:                     # products not inlined: smaller and slower (docs/fixed-point.md)
+        elf, size = build((f"{layout['prefix'].upper()}_SMALL_CODE",))
     image = {"target": target, "elf": str(elf), "flash_bytes": size["flash_bytes"], "ram_bytes": size["ram_bytes"],
-             "flash_limit": TARGETS[target].flash_bytes, "ram_limit": TARGETS[target].ram_bytes,
+             "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes,
              "stack_reserve": size["stack_bytes"], "numeric": layout["numeric"],
-             "fls_eval": layout["fls_eval"], "prefix": layout["prefix"], "bench": bench}
+             "fls_eval": layout["fls_eval"], "prefix": layout["prefix"], "bench": bench, "small_code": small_code}
     atomic_write(out / "build.json", lambda f: json.dump(image, f, indent=2))
-    check_fit(TARGETS[target], size)
+    check_fit(spec, size)
     return {**image, "layout": layout, "profiled": info["profiled"]}
 
 
@@ -297,7 +311,7 @@ def cmd_build(args) -> int:
         print(f"it3gen: error: {err}", file=sys.stderr)
         return EXIT_FAILED
     print(f"built {image['elf']} for {args.target} ({image['numeric']}, {image['fls_eval']} FLS"
-          f"{', bench image' if args.bench else ''})")
+          f"{', bench image' if args.bench else ''}{', small code: the fast one does not fit' if image['small_code'] else ''})")
     print(f"flash {image['flash_bytes']} of {image['flash_limit']} bytes, static RAM {image['ram_bytes']} "
           f"+ {image['stack_reserve']} stack of {image['ram_limit']} bytes")
     return 0
@@ -448,7 +462,10 @@ def cmd_bench(args) -> int:
                "cycles_per_step_max": main_entry.get("cycles_per_step_max"),
                "ram_bytes": main_entry.get("image_ram_bytes"), "flash_bytes": main_entry.get("image_flash_bytes"),
                "stack_bytes": main_entry.get("image_stack_bytes"),
-               "fits": main_entry["fits"], "period_budget": ts_cycles, "variants": results}
+               "fits": main_entry["fits"], "period_budget": ts_cycles,
+               "period_load": (main_entry["cycles_per_step_median"] / ts_cycles
+                               if main_entry.get("cycles_per_step_median") else None),
+               "variants": results}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "bench.json", lambda f: json.dump(summary, f, indent=2))
     print(f"bench {config.source} on {args.target}: {summary['unit']} per step; one period "
@@ -466,6 +483,13 @@ def cmd_bench(args) -> int:
             print(f"| {name} | does not fit: {e['reason']} | | | |")
         else:
             print(f"| {name} | failed: {e['error']} | | | |")
+    median = summary["cycles_per_step_median"]
+    if median:
+        clock_hz = ts_cycles / config.ts
+        note = " (instructions against cycles: a lower bound)" if args.target == "stm32f1" else ""
+        print(f"the fixed sparse step takes {100.0 * median / ts_cycles:.1f}% of a period{note}"
+              + ("" if median <= ts_cycles else
+                 f"; it does not fit ts = {config.ts:g} s: the shortest period is {1e3 * median / clock_hz:.2f} ms"))
     print(f"wrote {out}/bench.json")
     failed = [name for name, e in results.items() if "error" in e]
     if failed:

@@ -190,12 +190,12 @@ def check_fit(target: Target, size: dict) -> None:
                                       f"+ {size['stack_bytes']} of stack, the target has {target.ram_bytes}")
 
 
-def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False) -> Path:
-    """Build the firmware with firmware/Makefile; returns the ELF."""
+def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False, defines: tuple[str, ...] = ()) -> Path:
+    """Build the firmware with firmware/Makefile (with -D for each of defines); returns the ELF."""
     if shutil.which("make") is None:
         raise BuildError("make is not installed (run make setup)")
     gen_dir, build_dir = Path(gen_dir).resolve(), Path(build_dir).resolve()
-    extra = f"-include {gen_dir / 'it3_rom.h'} -fstack-usage"
+    extra = " ".join([f"-include {gen_dir / 'it3_rom.h'} -fstack-usage", *(f"-D{d}" for d in defines)])
     if target.name == "atmega328p":        # frames only as large as this design needs: RAM
         extra += f" -DIT3P_MAX_PAYLOAD={AVR_MAX_PAYLOAD}u"
     stack = {"atmega328p": ["AVR_STACK_MIN=0"], "stm32f1": ["STM32_STACK_MIN=0"]}.get(target.name, [])

@@ -10,15 +10,21 @@ stated headroom. A signal that cannot fit its range in 32 bits is refused.
 
 Arithmetic conventions of the generated C (docs/fixed-point.md):
 
-* products are formed in ``int64_t``, shifted with round-half-up and
-  saturated to ``int32_t``; a saturation counts into ``overflow_count``;
-* linear combinations align every term to one accumulator format chosen so
-  that the sum of the absolute term bounds fits ``int64_t``;
+* products of two signals are formed in ``int64_t``, shifted with
+  round-half-up and saturated to ``int32_t``; a saturation counts into
+  ``overflow_count``;
+* linear combinations add the high words of 32x32-bit products (a constant
+  with 30-31 significant bits times a signal) in one ``int64_t``
+  accumulator, the coarsest of their formats, then round and saturate once;
 * the adaptive quantities are 48-bit accumulators (``int32_t`` high word
-  with the signal's format, ``uint16_t`` low word with 16 more fractional
-  bits), so an update below the high word's LSB is accumulated, not lost;
+  with the signal's format and one bit of headroom, ``uint16_t`` low word
+  with 16 more fractional bits), so an update below the high word's LSB is
+  accumulated, not lost;
+* the IT3FLS works on 16-bit words (Q0.16 memberships, firings, zeta) with
+  16x16->32-bit products, the memberships of each input scaled by a power of
+  two and the type-reduction weights given one exponent per evaluation;
 * ``1/x`` uses a normalised Newton-Raphson reciprocal (relative error
-  <= 2^-28); ``tanh`` a 129-entry cubic Hermite table on [0, 8] (absolute
+  <= 2^-27); ``tanh`` a 129-entry cubic Hermite table on [0, 8] (absolute
   error <= 5e-7).
 
 In float mode the same op list is rendered with ``float`` arithmetic.
@@ -35,11 +41,12 @@ from .controller import Approximator
 from .errors import ConfigError
 
 EXT_BITS = 16                 # extra fractional bits of the 48-bit accumulators
-UNIT_FRAC = 30                # Q1.30 for memberships, firings, zeta, tanh
+UNIT_FRAC = 30                # Q1.30 for tanh (and the normalised FLS inputs)
+MF_BITS = 16                  # FLS memberships, cuts, firings and zeta: Q0.16 words
 TANH_MAX = 8.0                # tanh(x) = sign(x) beyond |x| = 8 (error < 2.3e-7)
 TANH_SEGMENTS_PER_UNIT = 16   # table step h = 1/16
 TANH_ERROR_BOUND = 5e-7       # Hermite h^4/384 max|f''''| + tail 1 - tanh(8), rounded up
-RECIP_REL_ERROR = 2.0 ** -28  # Newton-Raphson, three iterations from the 48/17 - 32/17 m start
+RECIP_REL_ERROR = 2.0 ** -27  # Newton-Raphson from 48/17 - 32/17 m: two steps in Q1.15, one in Q1.31
 DEFAULT_HEADROOM = 4.0
 
 
@@ -51,6 +58,15 @@ def frac_bits(value_range: float, name: str, headroom: float = 1.0) -> int:
     if frac < 0:
         raise ConfigError(name, f"range +-{value_range * headroom:.6g} does not fit a 32-bit signal")
     return min(frac, 60)
+
+
+def accumulator_frac(value_range: float, name: str) -> int:
+    """Format of an accumulator's high word: one bit of headroom, |hi| < 2^30.
+
+    With increments below 2^30 as well, hi + increment never overflows an
+    int32, so the update and its projection are plain 32-bit arithmetic.
+    """
+    return frac_bits(value_range, name) - 1
 
 
 def const_bits(value: float) -> int:
@@ -150,23 +166,26 @@ class FLSPlan:
     n_rules: int
     n_levels: int
     strides: list[int]
+    rule_offsets: list[int]       # sparse: sum_i b_i stride_i of the 2^n firing rules (b_0 most significant)
     set_offset: list[int]         # index of input i's first set in the flat set tables
     centers: list[float]          # flat, per set
     inv_wu: list[float]
     inv_wl: list[float]
     alpha: list[float]            # Xu = alpha U + beta L, Xl = beta U + alpha L, per level
-    beta: list[float]
+    beta: list[float]             # Xu = U - beta (U - L), Xl = L + beta (U - L)
     weight: list[float]           # type reduction weight of each level (sum 1)
     inputs: list[dict]            # {"expr": C expr, "frac": f, "inv_scale": 1/scale, "label"}
     theta: "AccPlan"
     theta0: float
-    d_frac: int                   # format of D(s)
-    r_frac: int                   # format of 1/D(s) and of weight / D(s)
-    r_max: float
-    iw_frac: int                  # format of the inverse widths
+    iw_frac: int                  # format of the inverse widths (int32)
+    t_frac: int                   # format of |x - c| / w, a multiple of 8
+    n_b: int                      # the firing products are formed over inputs 0..n-n_b-1 and n-n_b..n-1
+    level_headroom: int           # each level's contribution to zeta (Q0.32) is shifted right by this
+    zeta_error: float             # bound on sum over the firing rules of |zeta_C - zeta| (fls_zeta_error)
     out: Signal                   # â or b̂ (before the b_min floor)
     max_active: int
-    update_gain: Signal | None = None   # ts gamma s (a) or ts gamma s u (b)
+    update_gain: Signal | None = None   # ts gamma s (a) or ts gamma s u (b), format Q(theta + update_shift)
+    update_shift: int = 0               # the increment g zeta has 16 + update_shift more fractional bits than theta
     store_zeta: bool = False            # b: keep zeta of the firing rules for the update after u
 
 
@@ -266,20 +285,33 @@ class _ChannelBuilder:
         self.ops.append({"kind": kind, "out": out, **kw})
 
     def lincomb(self, out: Signal, terms: list[tuple[float, Signal]], comment: str) -> None:
-        """out = sum(coef * signal), one int64 accumulator, saturated into out."""
+        """out = sum(coef * signal) in one int64 accumulator, saturated into out.
+
+        A term c x with |c| != 1 is the high word of the 64-bit product of x
+        and c with 30-31 significant bits, floor(k x 2^-32), so its format is
+        frac(x) + frac(k) - 32; the accumulator takes the coarsest of these
+        and out's (and at most the format in which the sum of the terms'
+        bounds fits 62 bits). A term +-x is x aligned to it; a sum of such
+        terms only is exact in the finest of their formats.
+        """
         terms = [(c, s) for c, s in terms if c != 0.0]
         bound = sum(abs(c) * s.range for c, s in terms) or 1.0
         acc_frac = min(61 - (math.floor(math.log2(bound)) + 1), out.frac + 24)
+        products = [s.frac + const_bits(c) - 32 for c, s in terms if abs(c) != 1.0]
+        acc_frac = min(acc_frac, min(products) if products else max(s.frac for _, s in terms), out.frac)
         rendered = []
         for coef, s in terms:
             if abs(coef) == 1.0:
                 rendered.append({"unit": True, "sign": int(coef), "x": s.c_name,
                                  "shift": s.frac - acc_frac, "real": coef})
             else:
-                cf = const_bits(coef)
-                rendered.append({"unit": False, "k": q_literal(coef, cf), "x": s.c_name,
-                                 "shift": cf + s.frac - acc_frac, "real": coef})
-        out.error = sum(abs(c) * s.error for c, s in terms) + 0.5 * out.lsb
+                rendered.append({"unit": False, "k": max(-(2 ** 31 - 1), q_literal(coef, acc_frac + 32 - s.frac)), "x": s.c_name,
+                                 "real": coef})
+        # a product term is floored (below 1 LSB of the accumulator) with k rounded (1/4 LSB at
+        # |x| = 2^31), a +-x term finer than the accumulator is rounded (1/2 LSB), then out is rounded
+        lsb = 2.0 ** -acc_frac
+        out.error = (sum(abs(c) * s.error for c, s in terms) + 1.25 * len(products) * lsb
+                     + sum(0.5 * lsb for c, s in terms if abs(c) == 1.0 and s.frac > acc_frac) + 0.5 * out.lsb)
         self.op("lincomb", out, terms=rendered, acc_frac=acc_frac, shift=acc_frac - out.frac,
                 comment=comment)
 
@@ -328,6 +360,7 @@ class _ChannelBuilder:
         gsa = None
         if ad.gamma_theta_a > 0:
             gsa = self.sig("gsa", declared=self.plan.ts * ad.gamma_theta_a * s_sig.range)
+            fls_a.update_shift = increment_format(gsa, fls_a.theta.frac)
             self.lincomb(gsa, [(self.plan.ts * ad.gamma_theta_a, s_sig)], "ts gamma_theta_a s (36)")
             fls_a.update_gain = gsa
         self.op("fls", fls_a.out, fls=fls_a, comment=f"â = theta_a . zeta_a (18), theta_a update (36)")
@@ -335,13 +368,13 @@ class _ChannelBuilder:
             fls_b.store_zeta = True
             self.op("fls", fls_b.out, fls=fls_b, comment="b̂ = theta_b . zeta_b (18)")
             b_hat = self.sig("bhat", declared=fls_b.theta.high)
-            self.op("clamp", b_hat, x=fls_b.out.c_name, lo=cfg.b_min, hi=fls_b.theta.high,
+            self.op("clamp", b_hat, x=fls_b.out.c_name, x_frac=fls_b.out.frac, lo=cfg.b_min, hi=fls_b.theta.high,
                     comment="b̂ >= b_min (errata (24))")
         # compensator (56)
         accs = {}
         for name, initial, high in (("Ja", ad.Ja0, ad.J_max), ("Jb", ad.Jb0, ad.J_max),
                                     ("delta", ad.delta0, ad.delta_max)):
-            accs[name] = AccPlan(f"c{c}_{name}", 1, frac_bits(high, f"{self.key}.adaptation.{name}"), 0.0, high)
+            accs[name] = AccPlan(f"c{c}_{name}", 1, accumulator_frac(high, f"{self.key}.adaptation.{name}"), 0.0, high)
         J = {name: Signal(f"c{c}_{name}", f"s->c{c}_{name}_hi[0]", acc.high, acc.frac, "declared")
              for name, acc in accs.items()}
         brace_terms = [(1.0, J["Ja"]), (1.0, J["delta"]), (cfg.epsilon, u_prev)]
@@ -371,6 +404,7 @@ class _ChannelBuilder:
         brace = self.sig("brace")
         self.lincomb(brace, brace_terms, "{Ĵa + Ĵb|u⁻| + δ̂ + eps u⁻ + cross} (56)")
         targ = self.sig("targ", declared=TANH_MAX)
+        assert targ.frac == 31 - int(TANH_MAX).bit_length()   # the format the C tanh takes
         self.lincomb(targ, [(1.0 / comp.width, s_sig)], f"s / width, width = {comp.width:g}")
         th = self.sig("tanh", unit=True)
         self.op("tanh", th, x=targ.c_name, x_frac=targ.frac, comment="tanh(s / width) (56)")
@@ -399,6 +433,7 @@ class _ChannelBuilder:
             gsb = self.sig("gsb", declared=self.plan.ts * ad.gamma_theta_b * s_sig.range * u_max)
             gs = self.sig("gs_b", declared=self.plan.ts * ad.gamma_theta_b * s_sig.range)
             self.lincomb(gs, [(self.plan.ts * ad.gamma_theta_b, s_sig)], "ts gamma_theta_b s")
+            fls_b.update_shift = increment_format(gsb, fls_b.theta.frac)
             self.mul(gsb, gs, u, "ts gamma_theta_b s u (36)")
             fls_b.update_gain = gsb
             self.op("fls_update", None, fls=fls_b, comment="theta_b += ts gamma_b s zeta_b u (36)")
@@ -416,6 +451,7 @@ class _ChannelBuilder:
                 continue
             gain = self.plan.ts * rate
             inc = self.sig(f"d{name}", declared=gain * s_sig.range * (extra.range if extra else 1.0))
+            inc.frac = max(inc.frac, accs[name].frac + 1)   # an increment below 2^30 LSB of the high word
             if extra is None:
                 self.lincomb(inc, [(gain, sabs_all)], f"ts gamma_{name} |s| (38)")
             else:
@@ -462,54 +498,96 @@ class _ChannelBuilder:
             inputs.append({"expr": expr, "frac": frac, "inv_scale": 1.0 / inp.scale, "label": inp.label,
                            "source": inp.source, "channel": inp.channel, "state": inp.state})
         lo, hi = approx.theta_low, approx.theta_high
-        theta_frac = frac_bits(max(abs(lo), abs(hi)), f"{approx.cfg.key}.theta_range")
+        theta_frac = accumulator_frac(max(abs(lo), abs(hi)), f"{approx.cfg.key}.theta_range")
         theta = AccPlan(f"{name}_theta", f.n_params, theta_frac, lo, hi)
         levels = np.asarray(f.levels, dtype=float)
         alpha = list((2.0 - levels) / 2.0)
         beta = list(levels / 2.0)
-        d_min, d_max = level_sum_bounds(f)
-        d_frac = 30 - (f.n_inputs + 1)
-        r_max = float(np.max(1.0 / d_min))          # 1/D, then weight/D <= 1/D
-        r_frac = frac_bits(r_max, f"{approx.cfg.key}: 1/D")
         inv_w = [1.0 / w for ws in f.upper_width for w in ws] + [1.0 / w for ws in f.lower_width for w in ws]
-        iw_frac = frac_bits(max(inv_w), f"{approx.cfg.key}: inverse widths")
+        # |x - c| / w is Q(t_frac), t_frac a multiple of 8: 1 - t in Q0.32 is then a byte shift
+        t_frac = min(24, (frac_bits(max(inv_w), f"{approx.cfg.key}: inverse widths") - 2) // 8 * 8)
+        if t_frac < 8:
+            raise ConfigError(approx.cfg.key, "a membership width below 2^-22 is not supported")
         out = self.sig(f"{function}hat_raw", declared=max(abs(lo), abs(hi)))
         out.frac = theta_frac
+        zeta_error = fls_zeta_error(f, t_frac)
+        # (18) with |zeta_C - zeta| summed below zeta_error and each theta zeta rounded to 1/2 LSB
+        out.error = max(abs(lo), abs(hi)) * zeta_error + 2 ** f.n_inputs * out.lsb
         offsets = list(np.concatenate(([0], np.cumsum(f.n_sets)[:-1])).astype(int))
         strides = [int(np.prod(f.n_sets[i + 1:])) for i in range(f.n_inputs)]
         return FLSPlan(
             name=name, label=f"{function}[{self.cfg.name}]", n_inputs=f.n_inputs, n_sets=list(f.n_sets),
-            n_rules=f.n_rules, n_levels=len(levels), strides=strides, set_offset=[int(o) for o in offsets],
+            n_rules=f.n_rules, n_levels=len(levels), strides=strides,
+            rule_offsets=[sum(strides[i] for i in range(f.n_inputs) if (k >> (f.n_inputs - 1 - i)) & 1)
+                          for k in range(2 ** f.n_inputs)],
+            set_offset=[int(o) for o in offsets],
             centers=[float(v) for c in f.centers for v in c],
             inv_wu=[1.0 / float(w) for ws in f.upper_width for w in ws],
             inv_wl=[1.0 / float(w) for ws in f.lower_width for w in ws],
             alpha=alpha, beta=beta, weight=[float(w) for w in f.weights], inputs=inputs, theta=theta,
-            theta0=approx.cfg.theta0, d_frac=d_frac, r_frac=r_frac, r_max=r_max, iw_frac=iw_frac, out=out,
+            theta0=approx.cfg.theta0, iw_frac=t_frac + 2, t_frac=t_frac, n_b=f.n_inputs // 2,
+            level_headroom=8, zeta_error=zeta_error, out=out,
             max_active=f.n_rules if self.plan.fls_eval == "dense" else 2 ** f.n_inputs)
 
 
-def level_sum_bounds(fls) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of D(s) per level over [-1, 1]^n.
+def fls_zeta_error(fls, t_frac: int) -> float:
+    """Bound on sum_k |zeta_k(C) - zeta_k| over the firing rules of one evaluation.
 
-    D(s) = prod_i Su_i(s) + prod_i Sl_i(s) with Su_i, Sl_i the sums over the
-    sets of input i of the upper and lower cut memberships; each sum is
-    piecewise linear in x_i, so its extremes lie at the breakpoints.
+    First-order worst case over every rounding of the 16-bit evaluation
+    (docs/fixed-point.md, "Precision of the FLS"), eps = 2^-17 (half an LSB
+    of Q0.16): the memberships (scaled by 2^k_i, k_i <= k_max) and the cuts,
+    the firing products, r fb, the 16-bit weights / D(s), the rounding of
+    zeta itself. The sums of the cuts are at least s_min = (1 - beta_max) / 2
+    (the larger upper MF of an input is at least 1/2 after scaling).
     """
-    levels = np.asarray(fls.levels, dtype=float)
-    lo_prod = np.ones(len(levels))
-    hi_prod_u = np.ones(len(levels))
-    hi_prod_l = np.ones(len(levels))
-    for c, wl, wu in zip(fls.centers, fls.lower_width, fls.upper_width):
-        pts = np.concatenate([c, c - wu, c + wu, c - wl, c + wl, [-1.0, 1.0]])
-        pts = np.unique(np.clip(pts, -1.0, 1.0))
-        U = np.clip(1 - np.abs(pts[:, None] - c[None, :]) / wu[None, :], 0, None)
-        L = np.clip(1 - np.abs(pts[:, None] - c[None, :]) / wl[None, :], 0, None)
-        su = np.stack([((2 - s) / 2 * U + s / 2 * L).sum(axis=1) for s in levels])
-        sl = np.stack([(s / 2 * U + (2 - s) / 2 * L).sum(axis=1) for s in levels])
-        lo_prod *= su.min(axis=1)
-        hi_prod_u *= su.max(axis=1)
-        hi_prod_l *= sl.max(axis=1)
-    return lo_prod, hi_prod_u + hi_prod_l
+    eps = 2.0 ** -(MF_BITS + 1)
+    n, nb = fls.n_inputs, fls.n_inputs // 2
+    na = n - nb
+    q_levels = len(fls.levels)
+    beta_max = float(np.max(fls.levels)) / 2.0
+    w_max = float(np.max(fls.weights))
+    s_min = (1.0 - beta_max) / 2.0
+    k_max = max(math.ceil(math.log2(0.5 / u)) if u < 0.5 else 0 for u in min_upper_membership(fls))
+    d_mf = eps + 2.0 ** (k_max + 1 - t_frac)                   # U, L: rounding, 2 LSB of |x - c| / w
+    d_cut = 2 * d_mf + eps                                     # Xu = U - t, Xl = L + t, t rounded
+    z_cut = 8 * n * d_cut / s_min                              # through the firings and D(s)
+    # a product of d cuts rounded: it and D(s) change for the rules it is in, each by <= eps / s_min^d
+    z_kron = 2 * 2 * sum(2 ** d * 2 * eps / s_min ** d for m in (na, nb) for d in range(2, m + 1))
+    z_rb = q_levels * 2 * 2 ** nb * 2 * eps * w_max / s_min ** nb   # r fb rounded
+    z_r = 4 * eps * q_levels * w_max / (1.0 - beta_max) ** n   # r rounded to 16 bits, one exponent
+    z_zeta = 2 ** (n + 1) * eps                                # zeta rounded to Q0.16
+    z_recip = RECIP_REL_ERROR                                  # weight / D(s), relative
+    return z_cut + z_kron + z_rb + z_r + z_zeta + z_recip
+
+
+def min_upper_membership(fls) -> list[float]:
+    """Per input, min over x in [-1, 1] of the largest upper MF (where the C scales the MFs most)."""
+    out = []
+    for c, wu in zip(fls.centers, fls.upper_width):
+        c, wu = np.asarray(c, dtype=float), np.asarray(wu, dtype=float)
+        pts = [-1.0, 1.0] + list(c) + list(c - wu) + list(c + wu)
+        pts += [(c[j] / wu[j] + c[j + 1] / wu[j + 1]) / (1.0 / wu[j] + 1.0 / wu[j + 1]) for j in range(len(c) - 1)]
+        pts = np.clip(np.array(pts), -1.0, 1.0)
+        upper = np.clip(1.0 - np.abs(pts[:, None] - c[None, :]) / wu[None, :], 0.0, None).max(axis=1)
+        out.append(float(upper.min()))
+    return out
+
+
+def increment_format(gain: Signal, theta_frac: int) -> int:
+    """Format of the gain g of theta += g zeta: theta's plus x in [1, 16] fractional bits.
+
+    The increment g zeta (zeta in Q0.16) is then a 48-bit product with 16 + x
+    more fractional bits than theta, shifted right by x into the accumulator.
+    x = 16 resolves g to 2^-16 of theta's LSB; fewer when g's range needs the
+    bits, 8 rather than 9 .. 15 (byte shifts are cheap on 8-bit MCUs). x >= 1
+    keeps the high-word increment below 2^30 (a g beyond theta's range
+    saturates, counted).
+    """
+    x = max(1, min(16, gain.frac - theta_frac))
+    if 8 < x < 16:
+        x = 8
+    gain.frac = theta_frac + x
+    return x
 
 
 def check_two_adjacent(fls, key: str) -> None:

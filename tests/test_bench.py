@@ -6,9 +6,11 @@ import pytest
 
 from conftest import EXAMPLES, run_cli
 
-# The issue's step budgets for Example 2 (7,200 Cortex-M3 instructions, 64,000 AVR cycles)
-# are not reached yet: the measured figures are reported by it3gen bench and in the
-# project notes, not asserted here. The ATmega328P image's static RAM budget is met.
+# The issue's budgets for Example 2's fixed-point sparse step: 7,200 Cortex-M3 instructions
+# (10% of the core at 1 kHz, QEMU -icount), 64,000 ATmega328P cycles (250 Hz, simavr), and
+# the ATmega328P protocol image within 1,536 bytes of static RAM. Both counts are exact and
+# repeatable (instruction counting, a cycle-accurate simulator), not timings.
+STEP_BUDGET = {"stm32f1": 7200, "atmega328p": 64000}
 AVR_STATIC_RAM = 1536
 
 
@@ -25,6 +27,8 @@ def test_bench_example2(target, tmp_path):
     assert set(v) == {"fixed_sparse", "float_sparse", "fixed_dense"}
     assert v["fixed_sparse"]["fits"]
     assert 0 < bench["cycles_per_step_median"] <= bench["cycles_per_step_max"]
+    assert bench["cycles_per_step_median"] <= STEP_BUDGET[target]
+    assert bench["period_load"] == pytest.approx(bench["cycles_per_step_median"] / bench["period_budget"])
     # the sparse FLS evaluates 16 of 81 rules: it must be cheaper than the dense one
     if v["fixed_dense"]["fits"]:
         assert bench["cycles_per_step_median"] < v["fixed_dense"]["cycles_per_step_median"]

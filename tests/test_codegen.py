@@ -144,8 +144,11 @@ def test_c_fls_matches_reference_within_lsb_bound(minimal_c, x, theta_unit):
     """â of the C against codegen.fls at random inputs and consequents.
 
     On the first step ê = 0, Ĵ = δ̂ = 0 and u⁻ = 0, so u_s = 0 and
-    u = -â / (b + eps): â_C = -u (b + eps). Bound: 64 LSB of â's format plus one
-    LSB of u times (b + eps) (zeta is Q1.30 with a 2^-28 reciprocal; see docs/fixed-point.md).
+    u = -â / (b + eps): â_C = -u (b + eps). Bound (docs/fixed-point.md, "Precision
+    of the FLS"): zeta is formed in 16-bit words, sum_k |zeta_C - zeta| <=
+    fls.zeta_error (numeric.fls_zeta_error, a first-order worst case over every
+    rounding), so |â_C - â| <= max|theta| zeta_error + 2^n LSB of â (the 2^(n+1)
+    products theta zeta, each rounded to 1/2 LSB), plus one LSB of u times (b + eps).
     """
     cfg, plan, clib, _ = minimal_c
     # consequents within what the numerator of (23) is sized for (its profiled range)
@@ -165,8 +168,9 @@ def test_c_fls_matches_reference_within_lsb_bound(minimal_c, x, theta_unit):
     a_ref = fls.output(np.clip(np.array(x), -1, 1), np.array(theta))
     lsb_a = 2.0 ** -acc.frac
     lsb_u = 2.0 ** -plan.channels[0].u_frac * (ch.b + ch.epsilon)
+    f = plan.channels[0].fls[0]
     assert clib.overflow_count(state) == 0
-    assert abs(a_c - a_ref) <= 64 * lsb_a + lsb_u, (a_c, a_ref)
+    assert abs(a_c - a_ref) <= max(abs(v) for v in theta) * f.zeta_error + 2 ** f.n_inputs * lsb_a + lsb_u, (a_c, a_ref)
 
 
 def test_saturation_at_range_limits(minimal_c):

@@ -164,3 +164,22 @@ def test_flash_dry_run(fj_images, tmp_path):
     assert proc.returncode == 0 and "openocd" in proc.stdout and "program" in proc.stdout
     proc = run_cli("flash", str(tmp_path), "--dry-run")
     assert proc.returncode == 2 and "build.json" in proc.stderr
+
+
+def test_build_falls_back_to_small_code_when_the_fast_image_overflows_flash(tmp_path, monkeypatch):
+    """An AVR design that fits only without the inlined products is built with <P>_SMALL_CODE.
+
+    Example 2's fast image takes about 27 KB of flash and its small one about
+    20 KB: with the flash set to 24 KB the build must come back small and fitting.
+    """
+    import dataclasses
+
+    from codegen import cli, firmware
+    from codegen.config import load_config
+    limit = 24 * 1024
+    monkeypatch.setitem(firmware.TARGETS, "atmega328p",
+                        dataclasses.replace(firmware.TARGETS["atmega328p"], flash_bytes=limit))
+    args = cli.build_parser().parse_args(["build", str(FJ), "--target", "atmega328p", "--out", str(tmp_path)])
+    image = cli.build_image(args, load_config(FJ), tmp_path, "atmega328p")
+    assert image["small_code"] and image["flash_bytes"] <= limit
+    assert "CTL_SMALL_CODE" in (tmp_path / "build" / "flags.txt").read_text()

@@ -1,0 +1,200 @@
+"""The fast fixed-point arithmetic of the generated C: target variants, precision, the AVR image in QEMU.
+
+docs/fixed-point.md ("Products", "The IT3FLS in C", "Precision of the FLS")
+describes what these tests hold the C to.
+"""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from codegen.config import load_config
+from codegen.fls import IT3FLS
+from codegen.numeric import RECIP_REL_ERROR, build_plan
+from codegen.render import render, write_atomically
+from codegen.simulate import build_scenario
+from codegen.verify import CFLAGS, HARNESS, CLibrary
+
+from conftest import EXAMPLES, MINIMAL_CONFIG
+
+EPS = 2.0 ** -17        # half an LSB of the FLS's Q0.16 words
+
+
+def _generate(tmp, cfg, scenario, prefix):
+    plan = build_plan(scenario, prefix, "fixed")
+    files = render(plan, cfg)
+    write_atomically(files, tmp / "gen")
+    return plan, json.loads(files["layout.json"])
+
+
+def _shared(gen, build, prefix, *flags):
+    """The generated C and verify's harness as a shared library (gcc, verify's warning flags)."""
+    build.mkdir(parents=True, exist_ok=True)
+    (build / "harness.c").write_text(HARNESS.format(p=prefix))
+    lib = build / f"lib{prefix}.so"
+    subprocess.run(["gcc", *CFLAGS, "-O2", "-fPIC", "-shared", *flags, f"-I{gen}", str(gen / f"{prefix}_controller.c"),
+                    str(build / "harness.c"), "-o", str(lib)], check=True, capture_output=True, text=True)
+    return lib
+
+
+@pytest.fixture(scope="module")
+def example2(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("example2")
+    cfg = load_config(EXAMPLES / "flexible_joint.toml")
+    scenario = build_scenario(cfg, duration=0.5)
+    plan, layout = _generate(tmp, cfg, scenario, "pf")
+    return tmp, cfg, scenario, plan, layout
+
+
+def test_avr_products_are_bit_identical(example2):
+    """The AVR forms of the products (#if defined(__AVR__)) give the portable forms' results.
+
+    Built for the host twice, with and without __AVR__ defined, the step gives
+    the same outputs and the same state, bit for bit, over a closed-loop run.
+    """
+    tmp, cfg, scenario, plan, layout = example2
+    libs = [CLibrary(_shared(tmp / "gen", tmp / name, "pf", *flags), layout)
+            for name, flags in (("portable", ()), ("avr", ("-D__AVR__",)))]
+    states = [lib.new_state() for lib in libs]
+    from codegen.simulate import run
+    recorded = []
+    run(scenario, on_step=lambda k, y, refs, *rest: recorded.append((y.copy(), [r.copy() for r in refs])))
+    for y, refs in recorded:
+        outs = [lib.step(st, y, refs) for lib, st in zip(libs, states)]
+        assert outs[0].tolist() == outs[1].tolist()
+    assert bytes(states[0]) == bytes(states[1])
+    assert libs[0].overflow_count(states[0]) == 0
+
+
+def test_reciprocal_relative_error(example2, tmp_path):
+    """p_recip_norm(m) = 2^63 / m within RECIP_REL_ERROR over a sweep of m in [2^31, 2^32)."""
+    tmp = example2[0]
+    (tmp_path / "sweep.c").write_text(f"""
+#include <stdio.h>
+#include "{tmp / 'gen' / 'pf_controller.c'}"
+int main(void)
+{{
+    double worst = 0.0;
+    uint64_t k;
+    for (k = 0; k < 0x80000000u; k += 4099u) {{
+        uint32_t m = (uint32_t)(0x80000000u + k);
+        double exact = 9223372036854775808.0 / (double)m, got = (double)pf_recip_norm(m);
+        double rel = (got > exact ? got - exact : exact - got) / exact;
+        if (exact < 4294967295.0 && rel > worst) {{
+            worst = rel;
+        }}
+    }}
+    printf("%.6e\\n", worst);
+    return 0;
+}}
+""")
+    exe = tmp_path / "sweep"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-w", f"-I{tmp / 'gen'}", str(tmp_path / "sweep.c"), "-o", str(exe)],
+                   check=True)
+    worst = float(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout)
+    assert 0.0 < worst <= RECIP_REL_ERROR
+
+
+@pytest.fixture(scope="module")
+def minimal(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("minimal")
+    (tmp / "design.toml").write_text(MINIMAL_CONFIG.replace("u_limit = 50.0", "u_limit = 10000.0"))
+    cfg = load_config(tmp / "design.toml")
+    scenario = build_scenario(cfg)
+    plan, layout = _generate(tmp, cfg, scenario, "pm")
+    return cfg, scenario, plan, CLibrary(_shared(tmp / "gen", tmp / "build", "pm"), layout)
+
+
+def _set_theta(clib, state, acc, theta):
+    hi, lo = getattr(state, f"{acc.name}_hi"), getattr(state, f"{acc.name}_lo")
+    for k, v in enumerate(theta):
+        ext = int(round(v * 2.0 ** (acc.frac + 16)))
+        hi[k], lo[k] = ext >> 16, ext & 0xFFFF
+
+
+def test_fls_precision_regression(minimal):
+    """Measured precision of the 16-bit FLS, far inside the derived worst case.
+
+    Same setting as test_c_fls_matches_reference_within_lsb_bound (first step,
+    â_C = -u (b + eps)), 400 fixed random inputs and consequents: the measured
+    maximum is 6.1 eps max|theta| (eps = 2^-17), the derived first-order bound
+    (numeric.fls_zeta_error) 230 eps. A regression of the arithmetic (a lost
+    scaling, a misplaced rounding) shows here long before it reaches that bound.
+    """
+    cfg, scenario, plan, clib = minimal
+    ch, acc = cfg.channels[0], plan.channels[0].fls[0].theta
+    fls = IT3FLS.from_spec(ch.fls_a.spec())
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(400):
+        x = rng.uniform(-1.2, 1.2, 2)
+        theta = rng.uniform(-1, 1, fls.n_params) * 0.5 * plan.channels[0].signals["num"].range
+        state = clib.new_state()
+        _set_theta(clib, state, acc, theta)
+        refs = [np.array([x[0] * 0.5, x[1] * 0.5, 0.0])]
+        u = clib.step(state, *clib.quantize(np.array([x[0] * 0.5]), refs))[0]
+        err = abs(-u * (ch.b + ch.epsilon) - fls.output(np.clip(x, -1, 1), theta))
+        worst = max(worst, err / np.max(np.abs(theta)))
+    assert worst <= 12 * EPS, worst / EPS
+
+
+def test_updates_below_one_lsb_accumulate(minimal):
+    """(36) does not stall: increments far below theta's LSB add up as in the float reference.
+
+    A constant tiny output error keeps s, hence ts gamma s zeta, below 1/20 of
+    the high word's LSB at every step (rounded into the high word alone, every
+    one would be lost); after 400 steps the consequents of the C have moved as
+    the reference's, by a good fraction of an LSB (the low word carries them).
+    """
+    cfg, scenario, plan, clib = minimal
+    acc = plan.channels[0].fls[0].theta
+    lsb = 2.0 ** -acc.frac
+    ref = scenario.controller
+    ref_state = ref.initial_state()
+    state = clib.new_state()
+    refs = [np.array([0.1, 0.0, 0.0])]
+    y = np.array([0.1 + 2e-6])
+    y_q, refs_q = clib.quantize(y, refs)
+    largest_step = 0.0
+    for _ in range(400):
+        before = ref_state[0].theta_a.copy()
+        _, ref_state, _ = ref.step(ref_state, y_q, refs_q)
+        largest_step = max(largest_step, float(np.max(np.abs(ref_state[0].theta_a - before))))
+        clib.step(state, y_q, refs_q)
+    moved_ref = ref_state[0].theta_a - ref.initial_state()[0].theta_a
+    moved_c = clib.acc_values(state, {"name": acc.name, "frac": acc.frac, "count": acc.count}) - ref.initial_state()[0].theta_a
+    assert largest_step < 0.05 * lsb                       # every increment far below one LSB of the high word
+    assert np.max(np.abs(moved_ref)) > 0.3 * lsb           # ... adding up
+    np.testing.assert_allclose(moved_c, moved_ref, rtol=0, atol=0.02 * np.max(np.abs(moved_ref)))
+
+
+@pytest.fixture(scope="module")
+def example2_bench_image(tmp_path_factory):
+    """Example 2's fixed-point sparse ATmega328P BENCH image (50 recorded closed-loop steps)."""
+    from codegen.firmware import TARGETS, make, record_bench_inputs, write_glue
+    tmp = tmp_path_factory.mktemp("bench-atmega328p")
+    cfg = load_config(EXAMPLES / "flexible_joint.toml")
+    plan = build_plan(build_scenario(cfg), "ctl", "fixed")
+    files = render(plan, cfg)
+    write_atomically(files, tmp / "gen")
+    layout = json.loads(files["layout.json"])
+    write_glue(tmp / "gen", layout, record_bench_inputs(build_scenario(cfg, duration=2.0), layout, 50))
+    return make(tmp / "gen", tmp / "build", TARGETS["atmega328p"], bench=True)
+
+
+def test_example2_avr_image_runs_in_qemu(example2_bench_image):
+    """The generated step runs to the end in qemu-system-avr, not only in simavr.
+
+    qemu-system-avr 7.2 loops forever on the tail of libgcc's signed 16x16
+    products (__mulhisi3, __usmulhisi3: a skip over `ret`); the C forms its
+    signed products from unsigned ones on AVR, so neither is linked, and the
+    50 steps of the BENCH image finish.
+    """
+    from hil.emulators import run_qemu_serial_stdout
+    elf = example2_bench_image
+    symbols = subprocess.run(["avr-nm", str(elf)], capture_output=True, text=True, check=True).stdout
+    assert "__usmulhisi3" not in symbols and "__mulhisi3" not in symbols
+    text = run_qemu_serial_stdout(elf, "atmega328p", timeout_s=120)
+    assert "DONE" in text
