@@ -1,6 +1,6 @@
 """Reference signals r(t) with their derivatives r', ..., r^(n) on the control grid.
 
-``make_reference(spec, order, ts, n_steps)`` returns ``R`` of shape
+``make_reference(spec, order, ts, n_steps[, scale_steps])`` returns ``R`` of shape
 ``(n_steps + 1, order + 1)`` with ``R[k, j] = r^(j)(k ts)``; the controller of
 a channel with relative degree n takes r .. r^(n) (order = n).
 
@@ -17,7 +17,9 @@ Kinds (``spec["kind"]``):
   ``h`` (0.001, chaotic time), ``time_scale`` (30), ``amplitude`` (0.5 m),
   ``pole`` (10 rad/s), ``filter_order`` (order + 1). Robot time t maps to
   chaotic time t / time_scale; the whole filtered path (all derivatives) is
-  scaled so that max |r| over the run equals ``amplitude``.
+  scaled so that max |r| over the design's horizon (``scale_steps``, the
+  config's duration) equals ``amplitude``: a shorter or longer run follows
+  the same path.
 
 Decision (prefilter): the paper's Example 2 shapes its step with the first
 order filter 10/(s + 10), which has no continuous derivatives up to r^(n).
@@ -142,7 +144,7 @@ def chaotic_rhs(t: float, y: np.ndarray) -> np.ndarray:
     ])
 
 
-def _chaotic(spec: dict, order: int, ts: float, n_steps: int) -> np.ndarray:
+def _chaotic(spec: dict, order: int, ts: float, n_steps: int, scale_steps: int) -> np.ndarray:
     d = CHAOTIC_DEFAULTS
     alpha = _real(spec, "alpha", d["alpha"], positive=True)
     if alpha > 1.0:
@@ -159,7 +161,9 @@ def _chaotic(spec: dict, order: int, ts: float, n_steps: int) -> np.ndarray:
     a, b = _prefilter(pole, _filter_order(spec, order))
     n = a.shape[0]
 
-    # (49) in chaotic time tau = t / time_scale, up to the end of the run.
+    # (49) in chaotic time tau = t / time_scale, up to the end of the run or of the horizon.
+    n_run = n_steps
+    n_steps = max(n_steps, scale_steps)
     t_grid = np.arange(n_steps + 1) * ts
     n_gl = math.ceil(t_grid[-1] / time_scale / h) + 1
     y = solve_gl(chaotic_rhs, initial, alpha, h, n_gl)[:, 0]
@@ -177,12 +181,15 @@ def _chaotic(spec: dict, order: int, ts: float, n_steps: int) -> np.ndarray:
     for k in range(n_steps):
         x[k + 1] = ad @ x[k] + g0 * u[k] + g1 * du[k]
     r = _derivatives(x, u, a, b, order)
-    peak = np.max(np.abs(r[:, 0]))
-    return r * (amplitude / peak) if peak > 0 else r
+    peak = np.max(np.abs(r[:scale_steps + 1, 0]))
+    return (r * (amplitude / peak) if peak > 0 else r)[:n_run + 1]
 
 
-def make_reference(spec: dict, order: int, ts: float, n_steps: int) -> np.ndarray:
+def make_reference(spec: dict, order: int, ts: float, n_steps: int, scale_steps: int | None = None) -> np.ndarray:
     """R[k, j] = r^(j)(k ts) for k = 0..n_steps, j = 0..order (see the module docstring).
+
+    scale_steps: the horizon (in steps) over which a chaotic path is scaled to
+    its amplitude; default n_steps.
 
     Raises ConfigError (key relative to the reference table) for an unknown
     kind, unknown keys and invalid values.
@@ -220,4 +227,4 @@ def make_reference(spec: dict, order: int, ts: float, n_steps: int) -> np.ndarra
         return r
     if kind == "step":
         return _step(spec, order, ts, n_steps)
-    return _chaotic(spec, order, ts, n_steps)
+    return _chaotic(spec, order, ts, n_steps, n_steps if scale_steps is None else int(scale_steps))

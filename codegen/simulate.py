@@ -75,7 +75,8 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
         references = []
         for ch in config.channels:
             try:
-                references.append(make_reference(ch.reference, ch.order, config.ts, n_steps))
+                references.append(make_reference(ch.reference, ch.order, config.ts, n_steps,
+                                                 scale_steps=max(1, int(round(config.duration / config.ts)))))
             except ConfigError as err:
                 raise err.with_prefix(f"{ch.key}.reference") from None
         controller = Controller(config, designs, fls_kind, freeze_adaptation)

@@ -123,6 +123,16 @@ def test_chaotic(order):
     assert np.max(np.abs(R[:, 1])) < 2.0 and np.max(np.abs(R[:, 2])) < 10.0   # a path a robot can follow
 
 
+def test_chaotic_path_does_not_depend_on_the_run_length():
+    """A shorter (or longer) run follows the same path: the scale is set over the design's horizon."""
+    design = make_reference({"kind": "chaotic"}, 2, TS, 30000)
+    short = make_reference({"kind": "chaotic"}, 2, TS, 1000, scale_steps=30000)
+    long = make_reference({"kind": "chaotic"}, 2, TS, 40000, scale_steps=30000)
+    np.testing.assert_allclose(short, design[:1001], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(long[:30001], design, rtol=0, atol=1e-12)
+    assert np.max(np.abs(long[:30001, 0])) == pytest.approx(0.5, rel=1e-12)
+
+
 def test_chaotic_scaling_and_keys():
     base = make_reference({"kind": "chaotic"}, 2, TS, 5000)
     big = make_reference({"kind": "chaotic", "amplitude": 2.0}, 2, TS, 5000)

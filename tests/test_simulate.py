@@ -96,3 +96,16 @@ def test_table1_layout(tmp_path):
     assert {r["fls"] for r in results.values()} == {"type1", "type2", "type3"}
     # the three FLS kinds are really different controllers
     assert len({r["sqrt_sum_e2"][0] for r in results.values()}) == 3
+
+
+@pytest.mark.parametrize("name", ["patrol_robot", "flexible_joint"])
+def test_a_shorter_run_is_the_start_of_the_design_run(name):
+    """--duration T' < T simulates the first T' of the design's run (the same references, the same loop)."""
+    cfg = load_config(EXAMPLES / f"{name}.toml")
+    full, short = build_scenario(cfg), build_scenario(cfg, duration=0.5)
+    n = short.references[0].shape[0]
+    for r_full, r_short in zip(full.references, short.references):
+        np.testing.assert_allclose(r_short, r_full[:n], rtol=0, atol=1e-12)
+    y_short = run(short).y
+    y_full = run(build_scenario(cfg, duration=0.5 + cfg.ts * 10)).y
+    np.testing.assert_allclose(y_short, y_full[:len(y_short)], rtol=0, atol=1e-12)
