@@ -32,10 +32,6 @@
 #include "bench_inputs.h"
 #endif
 
-/* START.mode 2 is not (yet) named in it3_protocol.h. */
-#ifndef IT3P_MODE_STANDALONE
-#define IT3P_MODE_STANDALONE 2u
-#endif
 #define IT3_MODE_STOPPED 0xFFu
 
 /* ---- compile-time checks of the generated controller against the protocol ---- */
@@ -58,6 +54,7 @@ IT3_STATIC_ASSERT(prefix_fits_info, sizeof(IT3_PREFIX_STR) - 1u <= IT3P_INFO_PRE
 #ifndef IT3_BENCH                 /* a BENCH image serves no protocol: no receiver, no frame */
 static it3p_rx_t g_rx;            /* the one receiver */
 static it3p_frame_t g_frame;      /* the frame just received, then the reply built in place */
+static hal_sched_t g_period;      /* the control period of the realtime and standalone modes */
 #endif
 static IT3_STATE_T g_state;       /* controller state */
 static IT3_INPUTS_T g_in;         /* latest inputs (MEAS, hal_read_inputs or bench table) */
@@ -148,19 +145,19 @@ static uint16_t send_ctrl(uint16_t seq, const IT3_OUTPUTS_T *out, uint16_t fault
     return faults;
 }
 
+/* The safe output, also to the actuators in standalone mode. */
 static void apply_safe_output(void)
 {
     IT3_SAFE_OUTPUT(&g_out);
     g.step_cycles = 0;
+    if (g.mode == IT3P_MODE_STANDALONE) hal_write_outputs(&g_out);
 }
 
-/* Leave the running modes: the safe output, also to the actuators in standalone mode. */
+/* Leave the running modes. */
 static void stop_running(void)
 {
-    uint8_t was = g.mode;
-    g.mode = IT3_MODE_STOPPED;
     apply_safe_output();
-    if (was == IT3P_MODE_STANDALONE) hal_write_outputs(&g_out);
+    g.mode = IT3_MODE_STOPPED;
 }
 
 /* ---- commands ------------------------------------------------------------------ */
@@ -222,8 +219,7 @@ static void handle_start(uint16_t seq, uint16_t len)
     g.pending = 0;
     apply_safe_output();
     g.mode = mode;
-    hal_period_start(IT3_TS_US);
-    (void)hal_period_missed();
+    hal_sched_start(&g_period, hal_cycles(), g.period_cycles);
     send_ack(IT3P_START, seq, IT3P_ACK_OK);
 }
 
@@ -294,11 +290,9 @@ static void handle_param_commit(uint16_t seq)
 static void handle_reset(uint16_t seq)
 {
     IT3_INIT(&g_state);                         /* running modes go on, from the initial state */
-    IT3_SAFE_OUTPUT(&g_out);
-    g.step_cycles = 0;
+    apply_safe_output();
     g.latched = 0;
     g.last_valid = 0;
-    if (g.mode == IT3P_MODE_STANDALONE) hal_write_outputs(&g_out);
     send_ack(IT3P_RESET, seq, IT3P_ACK_OK);
 }
 
@@ -323,7 +317,10 @@ static void handle_frame(void)
     const uint8_t type = g_frame.type;
     const uint16_t seq = g_frame.seq;
     const uint16_t len = g_frame.len;
-    if (len > IT3P_MAX_PAYLOAD) return;          /* cannot come from the receiver; defensive */
+    if (len != 0u && (type == IT3P_RESET || type == IT3P_PARAM_COMMIT || type == IT3P_INFO)) {
+        send_ack(type, seq, IT3P_ACK_BAD_LENGTH);   /* commands without a payload */
+        return;
+    }
     switch (type) {
     case IT3P_MEAS:
         handle_meas(seq, len);
@@ -336,8 +333,7 @@ static void handle_frame(void)
         send_ack(IT3P_STOP, seq, (uint8_t)(len == 0u ? IT3P_ACK_OK : IT3P_ACK_BAD_LENGTH));
         break;
     case IT3P_RESET:
-        if (len != 0u) send_ack(IT3P_RESET, seq, IT3P_ACK_BAD_LENGTH);
-        else handle_reset(seq);
+        handle_reset(seq);
         break;
     case IT3P_PARAM_READ:
         handle_param_read(seq, len);
@@ -346,12 +342,10 @@ static void handle_frame(void)
         handle_param_write(seq, len);
         break;
     case IT3P_PARAM_COMMIT:
-        if (len != 0u) send_ack(IT3P_PARAM_COMMIT, seq, IT3P_ACK_BAD_LENGTH);
-        else handle_param_commit(seq);
+        handle_param_commit(seq);
         break;
     case IT3P_INFO:
-        if (len != 0u) send_ack(IT3P_INFO, seq, IT3P_ACK_BAD_LENGTH);
-        else handle_info(seq);
+        handle_info(seq);
         break;
     default:
         send_ack(type, seq, IT3P_ACK_UNKNOWN_TYPE);
@@ -364,13 +358,15 @@ static void handle_frame(void)
 static void period_tick(void)
 {
     uint16_t faults = 0;
-    if (hal_period_missed()) g.pending = (uint16_t)(g.pending | IT3P_FAULT_DEADLINE_MISS);
-    if (g.mode == IT3P_MODE_STANDALONE) {
+    if (g.mode == IT3P_MODE_STANDALONE) {        /* nobody to tell of faults */
         hal_read_inputs(&g_in);
         (void)timed_step();
         hal_write_outputs(&g_out);
-        g.pending = 0;                           /* nobody to tell */
         return;
+    }
+    if (g_period.missed) {
+        g_period.missed = 0u;
+        g.pending = (uint16_t)(g.pending | IT3P_FAULT_DEADLINE_MISS);
     }
     /* realtime: count the ticks without a new MEAS since the previous tick */
     if (g.fresh) g.quiet = 0;
@@ -384,6 +380,11 @@ static void period_tick(void)
     }
     send_ctrl(g.board_seq, &g_out, faults);
     g.board_seq++;
+}
+
+const hal_sched_t *it3_period(void)
+{
+    return g.mode == IT3P_MODE_REALTIME || g.mode == IT3P_MODE_STANDALONE ? &g_period : NULL;
 }
 
 #endif /* !IT3_BENCH */
@@ -449,8 +450,7 @@ int main(void)
     for (;;) {
         uint8_t c;
         if (hal_uart_getc(&c) && it3p_rx_byte(&g_rx, c, &g_frame)) handle_frame();
-        if ((g.mode == IT3P_MODE_REALTIME || g.mode == IT3P_MODE_STANDALONE) && hal_period_elapsed())
-            period_tick();
+        if (it3_period() != NULL && hal_sched_poll(&g_period, hal_cycles())) period_tick();
     }
 #endif
 }

@@ -19,12 +19,6 @@
  *                       a monotonic clamp).
  *   hal_cpu_hz          frequency of hal_cycles in Hz (an integer number of MHz on every
  *                       board so far).
- *   hal_period_start    (re)arm the control period: the first period ends period_us from now.
- *   hal_period_elapsed  1 once per period (to be polled from the main loop), else 0.  When
- *                       more than one period passed unserviced, the late periods are dropped
- *                       (the schedule stays aligned to the original grid) and the missed flag
- *                       is set.
- *   hal_period_missed   [addition] read and clear the missed flag.
  *   hal_read_inputs     standalone mode: fill the controller's inputs struct from the robot's
  *   hal_write_outputs   sensors / drive its actuators.  Weak no-op defaults (inputs left as
  *                       they are, outputs ignored) in it3_firmware.c: a robot integrator
@@ -47,9 +41,6 @@ int hal_uart_getc(uint8_t *c);
 void hal_uart_putc(uint8_t c);
 uint32_t hal_cycles(void);
 uint32_t hal_cpu_hz(void);
-void hal_period_start(uint32_t period_us);
-int hal_period_elapsed(void);
-int hal_period_missed(void);
 void hal_read_inputs(void *inputs);
 void hal_write_outputs(const void *outputs);
 void hal_halt(void);
@@ -62,7 +53,7 @@ void hal_halt(void);
 #endif
 
 /*
- * Period scheduler shared by the boards: a deadline on the hal_cycles grid.
+ * The control period: a deadline on the hal_cycles grid, kept by the core.
  *   hal_sched_start(&s, hal_cycles(), period_cycles);
  *   if (hal_sched_poll(&s, hal_cycles())) ...once per period...
  * Late periods are skipped (not bunched) and set s.missed.  Correct across the
@@ -76,6 +67,10 @@ static inline void hal_sched_start(hal_sched_t *s, uint32_t now, uint32_t period
     s->next = now + s->period;
     s->missed = 0u;
 }
+
+/* Provided by the core: the period while a periodic mode runs, else a null pointer (a board
+   that sleeps while waiting for input must wake by its deadline: the host build). */
+const hal_sched_t *it3_period(void);
 
 static inline int hal_sched_poll(hal_sched_t *s, uint32_t now)
 {

@@ -356,6 +356,25 @@ static int fuzz_bytes(fuzz_t *z, const uint8_t *p, size_t n)
     return got;
 }
 
+/* raw (decoded) bytes COBS-encoded into out with the delimiter; returns the length */
+static size_t cobs_frame(const uint8_t *raw, size_t len, uint8_t *out, size_t cap)
+{
+    size_t n = it3p_cobs_encode(raw, len, out, cap);
+    CHECK(n != 0u && n < cap);
+    out[n++] = 0;
+    return n;
+}
+
+/* After a resync zero, the n bytes give no frame and add exactly one to *counter. */
+static void expect_one_error(fuzz_t *z, const uint8_t *p, size_t n, const uint16_t *counter)
+{
+    uint16_t before;
+    (void)fuzz_byte(z, 0);
+    before = *counter;
+    CHECK(fuzz_bytes(z, p, n) == 0);
+    CHECK(*counter == (uint16_t)(before + 1u));
+}
+
 static void cmd_fuzz(void)
 {
     char *s = strtok(NULL, " \t\r\n");
@@ -375,7 +394,6 @@ static void cmd_fuzz(void)
 
     while (z.fed < total) {
         uint32_t kind = rnd_below(10);
-        uint16_t ok0 = z.rx.frames_ok;
         switch (kind) {
         case 0: /* uniform garbage */
         case 1: /* garbage with many zeros */
@@ -389,6 +407,7 @@ static void cmd_fuzz(void)
         case 2: /* intact frame after a resync zero: must come out exactly */
         case 3: {
             it3p_frame_t g;
+            uint16_t ok0;
             random_frame(&f);
             n = encode_checked(&f, out, sizeof out);
             CHECK(n >= 2u);
@@ -424,53 +443,32 @@ static void cmd_fuzz(void)
             break;
         }
         case 7: { /* wrong version with a good CRC: exactly one version error */
-            uint16_t v0, crc;
             random_frame(&f);
             raw[0] = (uint8_t)(2u + rnd_below(254));
             raw[1] = f.type;
             it3p_put_u16(&raw[2], f.seq);
             memcpy(&raw[4], f.payload, f.len);
-            crc = it3p_crc16(raw, 4u + f.len);
-            it3p_put_u16(&raw[4u + f.len], crc);
-            n = it3p_cobs_encode(raw, 6u + f.len, out, sizeof out);
-            CHECK(n != 0u && n < sizeof out);
-            out[n++] = 0;
-            (void)fuzz_byte(&z, 0);
-            v0 = z.rx.version_errors;
-            CHECK(fuzz_bytes(&z, out, n) == 0);
-            CHECK(z.rx.version_errors == (uint16_t)(v0 + 1u));
+            it3p_put_u16(&raw[4u + f.len], it3p_crc16(raw, 4u + f.len));
+            n = cobs_frame(raw, 6u + f.len, out, sizeof out);
+            expect_one_error(&z, out, n, &z.rx.version_errors);
             break;
         }
-        case 8: { /* 207 decoded bytes (payload 201) with a good CRC: exactly one oversize */
-            uint16_t ov0, crc;
+        case 8: /* 207 decoded bytes (payload 201) with a good CRC: exactly one oversize */
             raw[0] = (uint8_t)IT3P_VERSION;
             for (i = 1; i < IT3P_MAX_DECODED - 1u; i++) raw[i] = (uint8_t)rnd();
-            crc = it3p_crc16(raw, IT3P_MAX_DECODED - 1u);
-            it3p_put_u16(&raw[IT3P_MAX_DECODED - 1u], crc);
-            n = it3p_cobs_encode(raw, IT3P_MAX_DECODED + 1u, out, sizeof out);
-            CHECK(n == IT3P_MAX_ENCODED);     /* fills the receive buffer exactly */
-            (void)fuzz_byte(&z, 0);
-            ov0 = z.rx.oversize;
-            CHECK(fuzz_bytes(&z, out, n) == 0);
-            CHECK(fuzz_byte(&z, 0) == 0);
-            CHECK(z.rx.oversize == (uint16_t)(ov0 + 1u));
+            it3p_put_u16(&raw[IT3P_MAX_DECODED - 1u], it3p_crc16(raw, IT3P_MAX_DECODED - 1u));
+            n = cobs_frame(raw, IT3P_MAX_DECODED + 1u, out, sizeof out);
+            CHECK(n == IT3P_MAX_ENCODED + 1u);   /* fills the receive buffer exactly, then the delimiter */
+            expect_one_error(&z, out, n, &z.rx.oversize);
             break;
-        }
         default: { /* 1..5 decoded bytes: exactly one truncated */
-            uint16_t t0;
             size_t len = 1u + rnd_below(5);
             for (i = 0; i < len; i++) raw[i] = (uint8_t)rnd();
-            n = it3p_cobs_encode(raw, len, out, sizeof out);
-            CHECK(n != 0u);
-            out[n++] = 0;
-            (void)fuzz_byte(&z, 0);
-            t0 = z.rx.truncated;
-            CHECK(fuzz_bytes(&z, out, n) == 0);
-            CHECK(z.rx.truncated == (uint16_t)(t0 + 1u));
+            n = cobs_frame(raw, len, out, sizeof out);
+            expect_one_error(&z, out, n, &z.rx.truncated);
             break;
         }
         }
-        (void)ok0;
     }
     /* every dropped or accepted frame ended at a delimiter, except an oversize run still in progress */
     CHECK((uint32_t)z.rx.frames_ok + error_sum(&z.rx) <= z.delimiters + 1u);

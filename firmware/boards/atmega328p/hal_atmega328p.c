@@ -48,7 +48,6 @@ static volatile uint16_t s_t1_wraps;
 static volatile uint8_t s_rx[IT3_RX_RING];
 static volatile uint8_t s_rx_head, s_rx_tail;
 static volatile uint8_t s_rx_paused;
-static hal_sched_t s_sched;
 
 ISR(TIMER1_OVF_vect)
 {
@@ -100,11 +99,17 @@ int hal_uart_getc(uint8_t *c)
     return 1;
 }
 
-void hal_uart_putc(uint8_t c)
+/* Wait, bounded, for a bit of UCSR0A. */
+static void wait_uart(uint8_t bit)
 {
     uint16_t i;
-    for (i = 0; i < WAIT_LOOPS && !(UCSR0A & (1u << UDRE0)); i++) {
+    for (i = 0; i < WAIT_LOOPS && !(UCSR0A & (1u << bit)); i++) {
     }
+}
+
+void hal_uart_putc(uint8_t c)
+{
+    wait_uart(UDRE0);
     UCSR0A = (uint8_t)((1u << U2X0) | (1u << TXC0));   /* clear TXC0 (write 1), keep U2X */
     UDR0 = c;
 }
@@ -143,30 +148,10 @@ uint32_t hal_cpu_hz(void)
     return (uint32_t)F_CPU;
 }
 
-void hal_period_start(uint32_t period_us)
-{
-    hal_sched_start(&s_sched, hal_cycles(), period_us * (uint32_t)(F_CPU / 1000000UL));
-}
-
-int hal_period_elapsed(void)
-{
-    return hal_sched_poll(&s_sched, hal_cycles());
-}
-
-int hal_period_missed(void)
-{
-    int m = s_sched.missed;
-    s_sched.missed = 0u;
-    return m;
-}
-
 void hal_halt(void)
 {
-    uint16_t i;
-    for (i = 0; i < WAIT_LOOPS && !(UCSR0A & (1u << UDRE0)); i++) {
-    }
-    for (i = 0; i < WAIT_LOOPS && !(UCSR0A & (1u << TXC0)); i++) {
-    }
+    wait_uart(UDRE0);
+    wait_uart(TXC0);
     cli();
     SMCR = (uint8_t)((1u << SM1) | (1u << SE));   /* power-down, sleep enabled (set_sleep_mode trips -Wconversion) */
     for (;;) sleep_cpu();                    /* simavr: "sleeping with interrupts off", exits */

@@ -36,9 +36,6 @@ static uint8_t s_rx[256];
 static size_t s_rx_len, s_rx_pos;
 static uint8_t s_tx[256];
 static size_t s_tx_len;
-static hal_sched_t s_sched;
-static uint8_t s_sched_on;
-static uint32_t s_last_seen_deadline;
 
 #ifndef IT3_BENCH
 static int s_slave = -1;
@@ -106,17 +103,11 @@ void hal_init(void)
 /* How long hal_uart_getc may sleep for input: up to 50 ms, never past the next period. */
 static long idle_wait_ns(void)
 {
-    uint32_t now, left;
-    if (!s_sched_on) return IDLE_WAIT_NS;
-    now = hal_cycles();
-    left = s_sched.next - now;
-    if (left >= 0x80000000u) {                      /* deadline passed */
-        if (s_last_seen_deadline != s_sched.next) { /* the core polls it right after this call */
-            s_last_seen_deadline = s_sched.next;
-            return 0;
-        }
-        return IDLE_WAIT_NS;                        /* nobody polls the period (stopped) */
-    }
+    const hal_sched_t *period = it3_period();
+    uint32_t left;
+    if (period == NULL) return IDLE_WAIT_NS;
+    left = period->next - hal_cycles();
+    if (left >= 0x80000000u) return 0;              /* deadline passed: the core polls it next */
     return left >= (uint32_t)IDLE_WAIT_NS ? IDLE_WAIT_NS : (long)left;
 }
 
@@ -165,24 +156,6 @@ uint32_t hal_cycles(void)
 uint32_t hal_cpu_hz(void)
 {
     return 1000000000u;
-}
-
-void hal_period_start(uint32_t period_us)
-{
-    hal_sched_start(&s_sched, hal_cycles(), period_us * 1000u);
-    s_sched_on = 1u;
-}
-
-int hal_period_elapsed(void)
-{
-    return hal_sched_poll(&s_sched, hal_cycles());
-}
-
-int hal_period_missed(void)
-{
-    int m = s_sched.missed;
-    s_sched.missed = 0u;
-    return m;
 }
 
 void hal_halt(void)

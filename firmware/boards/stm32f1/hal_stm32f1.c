@@ -75,7 +75,6 @@ static uint32_t s_hclk = 8000000u;           /* core clock */
 static uint8_t s_emulated;                   /* QEMU: no RCC */
 static uint8_t s_dwt;                        /* hal_cycles = DWT CYCCNT */
 static volatile uint32_t s_systick_wraps;
-static hal_sched_t s_sched;
 
 static volatile uint8_t s_rx[IT3_RX_RING];
 static volatile uint8_t s_rx_head, s_rx_tail;  /* head: ISR writes, tail: main loop reads */
@@ -170,7 +169,7 @@ static uint64_t systick_ticks(void)
 uint32_t hal_cycles(void)
 {
     if (s_dwt) return DWT_CYCCNT;
-    if (s_emulated) return (uint32_t)((systick_ticks() * 1000u) / (s_hclk / 1000000u));
+    if (s_emulated) return (uint32_t)((systick_ticks() * 1000u) / (IT3_QEMU_SYSCLK_HZ / 1000000u));
     return (uint32_t)systick_ticks();
 }
 
@@ -228,9 +227,7 @@ int hal_uart_getc(uint8_t *c)
 
 void hal_uart_putc(uint8_t c)
 {
-    uint32_t i;
-    for (i = 0; i < WAIT_LOOPS && !(USART1_SR & USART_SR_TXE); i++) {
-    }
+    (void)wait_set(&USART1_SR, USART_SR_TXE, USART_SR_TXE);
     USART1_DR = c;
 }
 
@@ -244,28 +241,9 @@ void hal_init(void)
     __asm__ volatile("cpsie i" : : : "memory");
 }
 
-void hal_period_start(uint32_t period_us)
-{
-    hal_sched_start(&s_sched, hal_cycles(), period_us * (hal_cpu_hz() / 1000000u));
-}
-
-int hal_period_elapsed(void)
-{
-    return hal_sched_poll(&s_sched, hal_cycles());
-}
-
-int hal_period_missed(void)
-{
-    int m = s_sched.missed;
-    s_sched.missed = 0u;
-    return m;
-}
-
 void hal_halt(void)
 {
-    uint32_t i;
-    for (i = 0; i < WAIT_LOOPS && !(USART1_SR & USART_SR_TC); i++) {
-    }
+    (void)wait_set(&USART1_SR, USART_SR_TC, USART_SR_TC);
     __asm__ volatile("cpsid i" : : : "memory");
     for (;;) __asm__ volatile("wfi");
 }
