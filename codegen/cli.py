@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import FLS_KINDS, load_config
-from .errors import ConfigError
+from .errors import ConfigError, DoesNotFit
 from .fileio import atomic_write
 
 EXIT_FAILED = 1
@@ -185,11 +185,12 @@ def cmd_table1(args) -> int:
 
 
 def generate(args, config, out: Path, numeric: str | None = None, fls_eval: str | None = None,
-             profiled: dict | None = None) -> tuple[dict, dict]:
+             profiled: dict | None = None, extra_files=None) -> tuple[dict, dict]:
     """Profile, plan, render and write the C of a config; returns (layout, plan info).
 
     ``numeric`` and ``fls_eval`` override the options; ``profiled`` reuses the
-    ranges of an earlier profiling run.
+    ranges of an earlier profiling run; ``extra_files(layout)`` adds files
+    (the firmware glue) to the same atomic write.
     """
     from .numeric import build_plan
     from .render import check_prefix, render, write_atomically
@@ -201,8 +202,11 @@ def generate(args, config, out: Path, numeric: str | None = None, fls_eval: str 
     plan = build_plan(scenario, prefix, numeric or args.numeric, args.headroom, profiled=profiled,
                       fls_eval=fls_eval or args.fls_eval, progress=not args.quiet)
     files = render(plan, config)
+    layout = json.loads(files["layout.json"])
+    if extra_files is not None:
+        files.update(extra_files(layout))
     write_atomically(files, out)
-    return json.loads(files["layout.json"]), {"plan": plan, "report": plan.report(), "profiled": plan.profiled}
+    return layout, {"plan": plan, "report": plan.report(), "profiled": plan.profiled}
 
 
 def _print_report(report: list[dict]) -> None:
@@ -269,13 +273,18 @@ def cmd_verify(args) -> int:
 # ---------------------------------------------------------------- boards
 
 def build_image(args, config, out: Path, target: str, bench: bool = False, numeric: str | None = None,
-                fls_eval: str | None = None, profiled: dict | None = None) -> dict:
-    """Generate and build a firmware image into OUT/gen and OUT/build; refuse one that does not fit."""
-    from .firmware import TARGETS, check_fit, make, record_bench_inputs, sizes, stack_reserve, step_stack, write_glue
-    from .simulate import build_scenario
-    layout, info = generate(args, config, out / "gen", numeric, fls_eval, profiled)
-    inputs = record_bench_inputs(build_scenario(config), layout) if bench else None
-    write_glue(out / "gen", layout, inputs)
+                fls_eval: str | None = None, profiled: dict | None = None, recorded: list | None = None) -> dict:
+    """Generate and build a firmware image into OUT/gen and OUT/build; refuse one that does not fit.
+
+    A bench image replays measurements of the float closed loop: ``recorded``
+    (simulate.record_measurements), else recorded here.
+    """
+    from .firmware import TARGETS, bench_inputs, check_fit, glue_files, make, sizes, stack_reserve, step_stack
+    from .simulate import build_scenario, record_measurements
+    if bench and recorded is None:
+        recorded = record_measurements(build_scenario(config))[1]
+    layout, info = generate(args, config, out / "gen", numeric, fls_eval, profiled,
+                            extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay) if bench else None))
     spec = TARGETS[target]
 
     def build(defines: tuple[str, ...]) -> tuple[Path, dict]:
@@ -286,11 +295,11 @@ def build_image(args, config, out: Path, target: str, bench: bool = False, numer
 
     try:
         elf, size = build(())
-    except ConfigError:                # the linker's overflow: on the AVR, try the small image first
-        if target != "atmega328p":
+        small_code = spec.small_code_fallback and size["flash_bytes"] > spec.flash_bytes
+    except DoesNotFit:                 # the linker's overflow
+        if not spec.small_code_fallback:
             raise
-        elf, size = None, None
-    small_code = target == "atmega328p" and (size is None or size["flash_bytes"] > spec.flash_bytes)
+        small_code = True
     if small_code:                     # products not inlined: smaller and slower (docs/fixed-point.md)
         elf, size = build((f"{layout['prefix'].upper()}_SMALL_CODE",))
     image = {"target": target, "elf": str(elf), "flash_bytes": size["flash_bytes"], "ram_bytes": size["ram_bytes"],
@@ -401,7 +410,7 @@ def cmd_hil(args) -> int:
         "crc_errors": host_decoder.crc_errors, "framing_errors": host_decoder.framing_errors,
         "board_rx_errors": diags[-1].rx_errors if diags else 0,
         "timeouts": stats.timeouts, "retries": stats.retries,
-        "max_latency_ms": 1e3 * stats.max_latency_s,
+        "max_latency_ms": 1e3 * max(stats.latencies_s, default=0.0),
         "median_latency_ms": 1e3 * float(np.median(stats.latencies_s)) if stats.latencies_s else 0.0,
         "closed_loop_rms_rel_diff": rms_rel_diff(reference, result),
         "deadline_misses": ctrl.deadline_misses, "stale_frames": ctrl.stale_frames,
@@ -426,9 +435,11 @@ def cmd_hil(args) -> int:
 def cmd_bench(args) -> int:
     from hil.bench import UNITS, run_bench_image, summarize
     from hil.emulators import EmulatorError
-    from .firmware import BuildError
+    from .firmware import TARGETS, BuildError
+    from .simulate import build_scenario, record_measurements
     config = load_config(args.config)
     out = Path(args.out)
+    recorded = record_measurements(build_scenario(config))[1]      # the inputs of every bench image
     variants = {"fixed_sparse": ("fixed", "sparse"), "float_sparse": ("float", "sparse"),
                 "fixed_dense": ("fixed", "dense")}
     results, profiled = {}, None
@@ -436,11 +447,11 @@ def cmd_bench(args) -> int:
         entry = {"numeric": numeric, "fls_eval": fls_eval}
         try:
             image = build_image(args, config, out / name, args.target, bench=True, numeric=numeric,
-                                fls_eval=fls_eval, profiled=profiled)
+                                fls_eval=fls_eval, profiled=profiled, recorded=recorded)
             profiled = image["profiled"]
             entry.update(summarize(run_bench_image(Path(image["elf"]), args.target)))
             entry.update(flash_bytes=image["flash_bytes"], ram_bytes=image["ram_bytes"], fits=True)
-        except ConfigError as err:           # does not fit the target: say so, measure the rest
+        except DoesNotFit as err:            # say so, measure the rest
             entry.update(fits=False, reason=err.message)
         except (BuildError, EmulatorError) as err:
             entry.update(fits=False, error=str(err))
@@ -454,9 +465,10 @@ def cmd_bench(args) -> int:
         product = build_image(args, config, out / "firmware", args.target, profiled=profiled)
         main_entry.update(image_flash_bytes=product["flash_bytes"], image_ram_bytes=product["ram_bytes"],
                           image_stack_bytes=product["stack_reserve"])
-    except (ConfigError, BuildError) as err:
+    except (DoesNotFit, BuildError) as err:
         main_entry.update(fits=False, reason=getattr(err, "message", str(err)))
-    ts_cycles = {"atmega328p": 16e6, "stm32f1": 72e6}[args.target] * config.ts
+    clock_hz = TARGETS[args.target].clock_hz
+    ts_cycles = clock_hz * config.ts
     summary = {"target": args.target, "unit": UNITS[args.target], "ts": config.ts,
                "cycles_per_step_median": main_entry.get("cycles_per_step_median"),
                "cycles_per_step_max": main_entry.get("cycles_per_step_max"),
@@ -483,12 +495,11 @@ def cmd_bench(args) -> int:
             print(f"| {name} | does not fit: {e['reason']} | | | |")
         else:
             print(f"| {name} | failed: {e['error']} | | | |")
-    median = summary["cycles_per_step_median"]
+    median, load = summary["cycles_per_step_median"], summary["period_load"]
     if median:
-        clock_hz = ts_cycles / config.ts
         note = " (instructions against cycles: a lower bound)" if args.target == "stm32f1" else ""
-        print(f"the fixed sparse step takes {100.0 * median / ts_cycles:.1f}% of a period{note}"
-              + ("" if median <= ts_cycles else
+        print(f"the fixed sparse step takes {100.0 * load:.1f}% of a period{note}"
+              + ("" if load <= 1.0 else
                  f"; it does not fit ts = {config.ts:g} s: the shortest period is {1e3 * median / clock_hz:.2f} ms"))
     print(f"wrote {out}/bench.json")
     failed = [name for name, e in results.items() if "error" in e]

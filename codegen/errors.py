@@ -26,6 +26,10 @@ class ConfigError(Exception):
         return f"{where}{key}{self.message}"
 
 
+class DoesNotFit(ConfigError):
+    """A design whose firmware image exceeds the target's flash or RAM (a usage error: exit 2)."""
+
+
 class SimulationDiverged(Exception):
     """The closed loop left its valid range; names the time and the signal."""
 

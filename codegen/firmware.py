@@ -18,30 +18,33 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, DoesNotFit
+from .interface import input_values
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
 
 
 @dataclass(frozen=True)
 class Target:
-    name: str
-    make_target: str
+    name: str                     # also the firmware Makefile's TARGET
     flash_bytes: int
     ram_bytes: int
     stack_reserve: int
     size_tool: str
     description: str
+    clock_hz: float = 0.0         # the CPU clock (0: not a fixed-rate MCU)
+    small_code_fallback: bool = False   # rebuilt with <P>_SMALL_CODE when the fast image overflows flash
 
 
 TARGETS = {
     # The image must also run in QEMU's stm32vldiscovery (STM32F100RB, 8 KiB RAM), so
     # RAM is that common subset; flash is the 64 KiB of the smallest F103 (C8).
-    "stm32f1": Target("stm32f1", "stm32f1", 64 * 1024, 8 * 1024, 1024, "arm-none-eabi-size",
-                      "STM32F103 (72 MHz Cortex-M3, no FPU); QEMU stm32vldiscovery"),
-    "atmega328p": Target("atmega328p", "atmega328p", 32 * 1024 - 512, 2048, 256, "avr-size",
-                         "ATmega328P (16 MHz, 2 KiB RAM; 512 B of flash kept for a bootloader)"),
-    "host": Target("host", "host", 1 << 30, 1 << 30, 0, "size", "POSIX host over a pseudo-terminal"),
+    "stm32f1": Target("stm32f1", 64 * 1024, 8 * 1024, 1024, "arm-none-eabi-size",
+                      "STM32F103 (72 MHz Cortex-M3, no FPU); QEMU stm32vldiscovery", clock_hz=72e6),
+    "atmega328p": Target("atmega328p", 32 * 1024 - 512, 2048, 256, "avr-size",
+                         "ATmega328P (16 MHz, 2 KiB RAM; 512 B of flash kept for a bootloader)",
+                         clock_hz=16e6, small_code_fallback=True),
+    "host": Target("host", 1 << 30, 1 << 30, 0, "size", "POSIX host over a pseudo-terminal"),
 }
 
 
@@ -103,8 +106,8 @@ def bench_header(layout: dict, inputs: list[list]) -> str:
     n_ch = len(layout["channels"])
     fixed = layout["numeric"] == "fixed"
     rows = []
+    fmt = (lambda v: f"{int(v)}L") if fixed else (lambda v: f"{float(v):.9e}f")
     for values in inputs:
-        fmt = (lambda v: f"{int(v)}L") if fixed else (lambda v: f"{float(v):.9e}f")
         y = ", ".join(fmt(v) for v in values[:n_ch])
         ref = ", ".join(fmt(v) for v in values[n_ch:])
         rows.append(f"    {{ {{ {y} }}, {{ {ref} }} }},")
@@ -127,22 +130,19 @@ static const IT3_INPUTS_T it3_bench_inputs[IT3_BENCH_STEPS] IT3_BENCH_CONST = {{
 """
 
 
-def record_bench_inputs(scenario, layout: dict, count: int = 200) -> list[list]:
-    """Measurements of the float closed loop at ``count`` evenly spaced steps, in board units."""
-    from hil.harness import input_values
-    from .simulate import run
-    recorded = []
-    run(scenario, on_step=lambda k, y, refs, *rest: recorded.append((y.copy(), [r.copy() for r in refs])))
+def bench_inputs(recorded: list, layout: dict, count: int = 200) -> list[list]:
+    """``count`` evenly spaced measurements of a recorded closed loop
+    (simulate.record_measurements), in board units."""
     picks = np.linspace(0, len(recorded) - 1, min(count, len(recorded))).astype(int)
     return [input_values(layout, *recorded[k]) for k in picks]
 
 
-def write_glue(gen_dir: Path, layout: dict, bench_inputs: list[list] | None) -> None:
+def glue_files(layout: dict, inputs: list[list] | None = None) -> dict[str, str]:
     """The firmware's API map, the AVR flash-table header and (for a bench image) the inputs."""
-    (gen_dir / "it3_controller_api.h").write_text(api_header(layout))
-    (gen_dir / "it3_rom.h").write_text(rom_header(layout))
-    if bench_inputs:
-        (gen_dir / "bench_inputs.h").write_text(bench_header(layout, bench_inputs))
+    files = {"it3_controller_api.h": api_header(layout), "it3_rom.h": rom_header(layout)}
+    if inputs:
+        files["bench_inputs.h"] = bench_header(layout, inputs)
+    return files
 
 
 def sizes(elf: Path, target: Target) -> dict:
@@ -183,10 +183,10 @@ def stack_reserve(target: Target, step_frame: int) -> int:
 def check_fit(target: Target, size: dict) -> None:
     """Refuse an image that does not fit the target, naming the numbers."""
     if size["flash_bytes"] > target.flash_bytes:
-        raise ConfigError("--target", f"{target.name}: image needs {size['flash_bytes']} bytes of flash, "
+        raise DoesNotFit("--target", f"{target.name}: image needs {size['flash_bytes']} bytes of flash, "
                                       f"the target has {target.flash_bytes}")
     if size["ram_bytes"] + size["stack_bytes"] > target.ram_bytes:
-        raise ConfigError("--target", f"{target.name}: image needs {size['ram_bytes']} bytes of static RAM "
+        raise DoesNotFit("--target", f"{target.name}: image needs {size['ram_bytes']} bytes of static RAM "
                                       f"+ {size['stack_bytes']} of stack, the target has {target.ram_bytes}")
 
 
@@ -199,14 +199,14 @@ def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False, de
     if target.name == "atmega328p":        # frames only as large as this design needs: RAM
         extra += f" -DIT3P_MAX_PAYLOAD={AVR_MAX_PAYLOAD}u"
     stack = {"atmega328p": ["AVR_STACK_MIN=0"], "stm32f1": ["STM32_STACK_MIN=0"]}.get(target.name, [])
-    cmd = ["make", "-s", "-C", str(FIRMWARE_DIR), f"TARGET={target.make_target}", f"GEN={gen_dir}",
+    cmd = ["make", "-s", "-C", str(FIRMWARE_DIR), f"TARGET={target.name}", f"GEN={gen_dir}",
            f"OUT={build_dir}", f"EXTRA_CFLAGS={extra}", *stack] + (["BENCH=1"] if bench else [])
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         text = (proc.stderr + proc.stdout).splitlines()
         fit = _linker_overflow(text, target)
         if fit:
-            raise ConfigError("--target", fit)
+            raise DoesNotFit("--target", fit)
         lines = [ln for ln in text if "error" in ln.lower()] or text or ["make failed"]
         raise BuildError(f"firmware build for {target.name} failed: {lines[0].strip()}")
     elf = build_dir / "fw.elf"

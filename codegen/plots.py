@@ -12,7 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from .fileio import atomic_write  # noqa: E402
 
 
-def _save(fig, path: Path) -> Path:
+def save_png(fig, path: Path) -> Path:
+    """Write the figure atomically as a PNG and close it."""
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
     plt.close(fig)
     return path
@@ -37,7 +38,7 @@ def plot_run(result, out_dir: Path) -> list[Path]:
         ax.legend(loc="best", fontsize=8)
     axes[0, 0].set_title(f"Tracking: {title}")
     axes[-1, 0].set_xlabel("t [s]")
-    paths.append(_save(fig, out_dir / "tracking.png"))
+    paths.append(save_png(fig, out_dir / "tracking.png"))
 
     fig, axes = plt.subplots(count, 2, figsize=(11, 2.8 * count), squeeze=False, sharex=True)
     for c in range(count):
@@ -54,7 +55,7 @@ def plot_run(result, out_dir: Path) -> list[Path]:
     axes[0, 1].set_title("State estimation errors")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    paths.append(_save(fig, out_dir / "errors.png"))
+    paths.append(save_png(fig, out_dir / "errors.png"))
 
     fig, axes = plt.subplots(count, 1, figsize=(8, 2.6 * count), squeeze=False, sharex=True)
     for c, ax in enumerate(axes[:, 0]):
@@ -65,5 +66,5 @@ def plot_run(result, out_dir: Path) -> list[Path]:
         ax.legend(loc="best", fontsize=8)
     axes[0, 0].set_title(f"Control: {title}")
     axes[-1, 0].set_xlabel("t [s]")
-    paths.append(_save(fig, out_dir / "control.png"))
+    paths.append(save_png(fig, out_dir / "control.png"))
     return paths

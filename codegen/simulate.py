@@ -73,10 +73,10 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
             input_index.append(plant.input_names.index(ch.input))
             output_index.append(plant.output_names.index(ch.output))
         references = []
+        design_steps = max(1, int(round(config.duration / config.ts)))   # the chaotic path's scale (reference.py)
         for ch in config.channels:
             try:
-                references.append(make_reference(ch.reference, ch.order, config.ts, n_steps,
-                                                 scale_steps=max(1, int(round(config.duration / config.ts)))))
+                references.append(make_reference(ch.reference, ch.order, config.ts, n_steps, design_steps))
             except ConfigError as err:
                 raise err.with_prefix(f"{ch.key}.reference") from None
         controller = Controller(config, designs, fls_kind, freeze_adaptation)
@@ -111,6 +111,14 @@ class SimResult:
 
     def valid(self, array: np.ndarray) -> np.ndarray:
         return array[: self.steps]
+
+
+def record_measurements(scenario: Scenario, progress: bool = False) -> tuple["SimResult", list]:
+    """The float closed loop, and per step the measurements (y, refs) its controller was given."""
+    recorded = []
+    result = run(scenario, progress=progress,
+                 on_step=lambda k, y, refs, *rest: recorded.append((y.copy(), [r.copy() for r in refs])))
+    return result, recorded
 
 
 def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,

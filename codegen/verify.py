@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import interface
 from .controller import ExternalChannelState, ExternalDiagnostics
 from .fileio import atomic_write
 from .progress import Progress
@@ -120,19 +121,20 @@ class CLibrary:
 
     # conversions between real values and the C's numbers
     def to_c(self, value: float, frac: int) -> int | float:
-        if not self.fixed:
-            return float(value)
-        return int(max(-2 ** 31, min(2 ** 31 - 1, round(value * 2.0 ** frac))))
+        return interface.to_c(value, frac, self.fixed)
 
     def from_c(self, value, frac: int) -> float:
-        return float(value) * 2.0 ** -frac if self.fixed else float(value)
+        return interface.from_c(value, frac, self.fixed)
 
     def inputs(self, y: np.ndarray, refs: list[np.ndarray]):
+        values = interface.input_values(self.layout, y, refs)
+        n = len(self.layout["channels"])
         inp = self.Inputs()
-        for c, ch in enumerate(self.layout["channels"]):
-            inp.y[c] = self.to_c(y[c], ch["y_frac"])
-            for j, frac in enumerate(ch["ref_frac"]):
-                inp.ref[ch["ref_offset"] + j] = self.to_c(refs[c][j], frac)
+        for k, value in enumerate(values):
+            if k < n:
+                inp.y[k] = value
+            else:
+                inp.ref[k - n] = value
         return inp
 
     def quantize(self, y: np.ndarray, refs: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -174,7 +176,7 @@ class CLibrary:
         return int(self.fn("import")(ctypes.byref(state), image, len(image)))
 
 
-def reference_state_groups(state, scenario) -> dict[str, np.ndarray]:
+def reference_state_groups(state) -> dict[str, np.ndarray]:
     """The float reference's adaptive quantities, keyed like the C accumulators."""
     groups = {}
     for c, st in enumerate(state):
@@ -219,13 +221,8 @@ class CController:
 def open_loop(scenario, clib: CLibrary, progress: bool) -> dict:
     """(a): the float closed loop's measurements, as the C's interface carries them
     (int32 formats or float32), through the reference and the C, step by step."""
-    from .simulate import run
-    recorded = []
-
-    def on_step(k, y, refs, before, after, u, diags):
-        recorded.append((y.copy(), [r.copy() for r in refs]))
-
-    ref_result = run(scenario, progress=progress, on_step=on_step)
+    from .simulate import record_measurements
+    ref_result, recorded = record_measurements(scenario, progress=progress)
     ctrl = scenario.controller
     ref_state = ctrl.initial_state()
     state = clib.new_state()
@@ -239,7 +236,7 @@ def open_loop(scenario, clib: CLibrary, progress: bool) -> dict:
         u_ref[k], ref_state, _ = ctrl.step(ref_state, y_q, refs_q)
         u_c[k] = clib.step(state, y_q, refs_q)
         c_groups = c_state_groups(clib, state)
-        for name, ref_val in reference_state_groups(ref_state, scenario).items():
+        for name, ref_val in reference_state_groups(ref_state).items():
             err = float(np.max(np.abs(c_groups[name] - ref_val)))
             state_err[name] = max(state_err.get(name, 0.0), err)
             state_scale[name] = max(state_scale.get(name, 0.0), float(np.max(np.abs(ref_val))))
@@ -333,9 +330,9 @@ def verify(scenario, gen_dir: Path, out_dir: Path, layout: dict, progress: bool 
 
 
 def _plot(ol, cl, ref_res, scenario, out_dir: Path, numeric: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from .plots import save_png
     names = [ch.name for ch in scenario.config.channels]
     t = ol["_t"]
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
@@ -355,8 +352,7 @@ def _plot(ol, cl, ref_res, scenario, out_dir: Path, numeric: str) -> None:
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    atomic_write(out_dir / "verify_open_loop.png", lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
-    plt.close(fig)
+    save_png(fig, out_dir / "verify_open_loop.png")
     c_res = cl["_c_result"]
     n = c_res.steps
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.8 * len(names)), sharex=True, squeeze=False)
@@ -370,5 +366,4 @@ def _plot(ol, cl, ref_res, scenario, out_dir: Path, numeric: str) -> None:
     axes[0, 0].set_title("Closed loop: tracking error, C controller on the Python plant")
     axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
-    atomic_write(out_dir / "verify_closed_loop.png", lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
-    plt.close(fig)
+    save_png(fig, out_dir / "verify_closed_loop.png")

@@ -18,6 +18,7 @@ import numpy as np
 import serial
 
 from codegen.controller import ExternalChannelState, ExternalDiagnostics
+from codegen.interface import from_c, input_values
 
 from . import protocol as proto
 
@@ -32,7 +33,6 @@ class LinkStats:
     frames_received: int = 0
     timeouts: int = 0
     retries: int = 0
-    max_latency_s: float = 0.0
     latencies_s: list = dataclasses.field(default_factory=list)
 
 
@@ -122,7 +122,6 @@ class Board:
             if frame is not None:
                 latency = time.perf_counter() - start
                 self.stats.latencies_s.append(latency)
-                self.stats.max_latency_s = max(self.stats.max_latency_s, latency)
                 return frame
             self.stats.timeouts += 1
             if attempt < retries:
@@ -133,7 +132,7 @@ class Board:
     def command(self, msg_type: int, payload: bytes = b"") -> None:
         frame = self.request(msg_type, payload, (proto.ACK,))
         ack = proto.unpack_ack(frame.payload)
-        if ack.status != proto.AckStatus.OK:
+        if not ack.ok:
             raise BoardError(f"board refused {proto.MsgType(msg_type).name}: "
                              f"{proto.AckStatus(ack.status).name.lower().replace('_', ' ')}")
 
@@ -222,25 +221,8 @@ class BoardController:
         if diag.faults & proto.Fault.DEADLINE_MISS:
             self.deadline_misses += 1
         fixed = self.numeric == proto.Numeric.FIXED
-        u = np.array([v * 2.0 ** -ch["u_frac"] if fixed else float(v) for v, ch in zip(u_raw, self.channels)])
+        u = np.array([from_c(v, ch["u_frac"], fixed) for v, ch in zip(u_raw, self.channels)])
         new = [ExternalChannelState(np.full(ch["n"], np.nan), float(u[c]), False) for c, ch in enumerate(self.channels)]
         return u, new, [ExternalDiagnostics() for _ in self.channels]
 
 
-def input_values(layout: dict, y, refs) -> list:
-    """The inputs struct (y, then every reference) in the board's units: int32 with
-    each field's FRAC (fixed) or float."""
-    fixed = layout["numeric"] == "fixed"
-    channels = layout["channels"]
-    values = [0] * (len(channels) + layout["n_ref"])
-    for c, ch in enumerate(channels):
-        values[c] = _to_board(y[c], ch["y_frac"], fixed)
-        for j, frac in enumerate(ch["ref_frac"]):
-            values[len(channels) + ch["ref_offset"] + j] = _to_board(refs[c][j], frac, fixed)
-    return values
-
-
-def _to_board(value: float, frac: int, fixed: bool):
-    if not fixed:
-        return float(value)
-    return int(max(-2 ** 31, min(2 ** 31 - 1, round(value * 2.0 ** frac))))

@@ -299,6 +299,11 @@ def pack_meas(values: Sequence[float], numeric: int) -> bytes:
     return data
 
 
+def _unpack_exact(layout: struct.Struct, payload: bytes, what: str) -> tuple:
+    _need(payload, layout.size, what)
+    return layout.unpack(payload)
+
+
 @dataclass(frozen=True)
 class Diagnostics:
     overflow_count: int
@@ -307,10 +312,15 @@ class Diagnostics:
     rx_errors: int
 
 
+_DIAG = struct.Struct("<IIHH")
+assert _DIAG.size == DIAG_BYTES
+_START = struct.Struct("<BH")
+_PARAM_READ = struct.Struct("<HB")
+
+
 def pack_ctrl(u: Sequence[float], diag: Diagnostics, numeric: int) -> bytes:
     """CTRL payload (as a board sends it): outputs, then the 12 diagnostic bytes."""
-    data = pack_values(u, numeric) + struct.pack("<IIHH", diag.overflow_count, diag.step_cycles,
-                                                 diag.faults, diag.rx_errors)
+    data = pack_values(u, numeric) + _DIAG.pack(diag.overflow_count, diag.step_cycles, diag.faults, diag.rx_errors)
     if len(data) > MAX_PAYLOAD:
         raise ValueError(f"CTRL payload of {len(data)} bytes exceeds the maximum of {MAX_PAYLOAD} bytes")
     return data
@@ -320,20 +330,17 @@ def unpack_ctrl(payload: bytes, n_channels: int, numeric: int) -> tuple[list, Di
     """CTRL payload -> (u per channel, Diagnostics)."""
     _need(payload, 4 * n_channels + DIAG_BYTES, "CTRL")
     u = unpack_values(payload[:4 * n_channels], numeric)
-    ov, cyc, faults, rxe = struct.unpack("<IIHH", payload[4 * n_channels:])
-    return u, Diagnostics(ov, cyc, faults, rxe)
+    return u, Diagnostics(*_DIAG.unpack(payload[4 * n_channels:]))
 
 
 def pack_start(mode: int, timeout_periods: int) -> bytes:
     if mode not in tuple(Mode):
         raise ValueError(f"mode must be 0 (lockstep), 1 (realtime) or 2 (standalone), not {mode}")
-    return struct.pack("<BH", mode, timeout_periods)
+    return _START.pack(mode, timeout_periods)
 
 
 def unpack_start(payload: bytes) -> tuple[int, int]:
-    _need(payload, 3, "START")
-    mode, timeout = struct.unpack("<BH", payload)
-    return mode, timeout
+    return _unpack_exact(_START, payload, "START")
 
 
 @dataclass(frozen=True)
@@ -358,13 +365,11 @@ def unpack_ack(payload: bytes) -> Ack:
 def pack_param_read(offset: int, length: int) -> bytes:
     if not 1 <= length <= PARAM_DATA_MAX:
         raise ValueError(f"PARAM_READ length {length} is outside 1..{PARAM_DATA_MAX}")
-    return struct.pack("<HB", offset, length)
+    return _PARAM_READ.pack(offset, length)
 
 
 def unpack_param_read(payload: bytes) -> tuple[int, int]:
-    _need(payload, 3, "PARAM_READ")
-    offset, length = struct.unpack("<HB", payload)
-    return offset, length
+    return _unpack_exact(_PARAM_READ, payload, "PARAM_READ")
 
 
 def _pack_offset_data(offset: int, data: bytes, what: str) -> bytes:

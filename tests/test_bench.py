@@ -35,3 +35,12 @@ def test_bench_example2(target, tmp_path):
     if target == "atmega328p":
         assert bench["ram_bytes"] <= AVR_STATIC_RAM          # the protocol image's static RAM
     assert "| fixed_sparse |" in proc.stdout
+
+
+def test_bench_usage_error_is_not_a_variant_that_does_not_fit(tmp_path):
+    """A bad option stops bench with exit 2 and one line; it is not reported as 'does not fit'."""
+    proc = run_cli("bench", str(EXAMPLES / "flexible_joint.toml"), "--target", "atmega328p", "--prefix", "it3",
+                   "--out", str(tmp_path), "--quiet")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "reserved" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "bench.json").exists()

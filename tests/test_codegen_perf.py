@@ -173,14 +173,15 @@ def test_updates_below_one_lsb_accumulate(minimal):
 @pytest.fixture(scope="module")
 def example2_bench_image(tmp_path_factory):
     """Example 2's fixed-point sparse ATmega328P BENCH image (50 recorded closed-loop steps)."""
-    from codegen.firmware import TARGETS, make, record_bench_inputs, write_glue
+    from codegen.firmware import TARGETS, bench_inputs, glue_files, make
+    from codegen.simulate import record_measurements
     tmp = tmp_path_factory.mktemp("bench-atmega328p")
     cfg = load_config(EXAMPLES / "flexible_joint.toml")
     plan = build_plan(build_scenario(cfg), "ctl", "fixed")
     files = render(plan, cfg)
-    write_atomically(files, tmp / "gen")
     layout = json.loads(files["layout.json"])
-    write_glue(tmp / "gen", layout, record_bench_inputs(build_scenario(cfg, duration=2.0), layout, 50))
+    recorded = record_measurements(build_scenario(cfg, duration=2.0))[1]
+    write_atomically({**files, **glue_files(layout, bench_inputs(recorded, layout, 50))}, tmp / "gen")
     return make(tmp / "gen", tmp / "build", TARGETS["atmega328p"], bench=True)
 
 

@@ -17,7 +17,8 @@ from codegen.config import load_config
 from codegen.simulate import build_scenario, run
 from codegen.verify import CLibrary, compile_shared
 from hil import emulators, protocol as P
-from hil.harness import Board, BoardController, input_values
+from codegen.interface import input_values
+from hil.harness import Board, BoardController
 
 from conftest import EXAMPLES, run_cli
 
