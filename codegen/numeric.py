@@ -74,6 +74,12 @@ def const_bits(value: float) -> int:
     return min(62, 30 - math.floor(math.log2(abs(value))))
 
 
+def power_of_two(value: float) -> int | None:
+    """m when |value| = 2^m exactly, else None."""
+    mantissa, exponent = math.frexp(abs(value))
+    return exponent - 1 if mantissa == 0.5 else None
+
+
 def q_literal(value: float, frac: int) -> int:
     """round(value * 2^frac) as an int32 literal (saturated)."""
     v = int(round(value * 2.0 ** frac))
@@ -139,7 +145,6 @@ class Profile:
             self._see(p + "brace", d.brace)
             self._see(p + "us", d.u_s)
             self._see(p + "num", d.numerator)
-            self._see(p + "kce", float(des.Kc @ st.ehat))
 
 
 def profile(scenario, progress: bool = False) -> dict[str, float]:
@@ -188,6 +193,11 @@ class FLSPlan:
     update_shift: int = 0               # the increment g zeta has 16 + update_shift more fractional bits than theta
     store_zeta: bool = False            # b: keep zeta of the firing rules for the update after u
 
+    @property
+    def fused_update(self) -> bool:
+        """The update (36) runs inside the evaluation (the a FLS), not after u is known."""
+        return self.update_gain is not None and not self.store_zeta
+
 
 @dataclass
 class AccPlan:
@@ -220,8 +230,6 @@ class ChannelPlan:
     accs: dict[str, AccPlan]
     ehat_frac: list[int]
     u_frac: int
-    u_low: float
-    u_high: float
 
 
 @dataclass
@@ -234,7 +242,6 @@ class Plan:
     profiled: dict[str, float]
     fls_eval: str = "sparse"
     tanh_table: list[float] = field(default_factory=list)
-    design_hash: int = 0
 
     @property
     def n_ref(self) -> int:
@@ -284,36 +291,41 @@ class _ChannelBuilder:
     def op(self, kind: str, out: Signal | None, **kw) -> None:
         self.ops.append({"kind": kind, "out": out, **kw})
 
-    def lincomb(self, out: Signal, terms: list[tuple[float, Signal]], comment: str) -> None:
-        """out = sum(coef * signal) in one int64 accumulator, saturated into out.
+    def lincomb(self, out: Signal, terms: list[tuple[float, Signal]], comment: str,
+                clamp: tuple[float, float] | None = None) -> None:
+        """out = sum(coef * signal) in one int64 accumulator, saturated into out
+        (or clamped to ``clamp``, by design and not counted).
 
-        A term c x with |c| != 1 is the high word of the 64-bit product of x
-        and c with 30-31 significant bits, floor(k x 2^-32), so its format is
-        frac(x) + frac(k) - 32; the accumulator takes the coarsest of these
-        and out's (and at most the format in which the sum of the terms'
-        bounds fits 62 bits). A term +-x is x aligned to it; a sum of such
-        terms only is exact in the finest of their formats.
+        A term c x with |c| not a power of two is the high word of the 64-bit
+        product of x and c with 30-31 significant bits, floor(k x 2^-32), so
+        its format is frac(x) + frac(k) - 32; the accumulator takes the
+        coarsest of these and out's (and at most the format in which the sum
+        of the terms' bounds fits 62 bits). A term +-2^m x is x shifted into
+        it (rounded if finer); a sum of such terms only is exact in the finest
+        of their formats.
         """
         terms = [(c, s) for c, s in terms if c != 0.0]
         bound = sum(abs(c) * s.range for c, s in terms) or 1.0
         acc_frac = min(61 - (math.floor(math.log2(bound)) + 1), out.frac + 24)
-        products = [s.frac + const_bits(c) - 32 for c, s in terms if abs(c) != 1.0]
-        acc_frac = min(acc_frac, min(products) if products else max(s.frac for _, s in terms), out.frac)
+        # per term: the format of x 2^-m for a term +-2^m x, None for a product term
+        shifted = [None if power_of_two(c) is None else s.frac - power_of_two(c) for c, s in terms]
+        products = [s.frac + const_bits(c) - 32 for (c, s), f in zip(terms, shifted) if f is None]
+        acc_frac = min(acc_frac, min(products) if products else max(shifted), out.frac)
         rendered = []
-        for coef, s in terms:
-            if abs(coef) == 1.0:
-                rendered.append({"unit": True, "sign": int(coef), "x": s.c_name,
-                                 "shift": s.frac - acc_frac, "real": coef})
+        for (coef, s), f in zip(terms, shifted):
+            if f is not None:
+                rendered.append({"shifted": True, "sign": 1 if coef > 0 else -1, "x": s.c_name,
+                                 "shift": f - acc_frac, "real": coef})
             else:
-                rendered.append({"unit": False, "k": max(-(2 ** 31 - 1), q_literal(coef, acc_frac + 32 - s.frac)), "x": s.c_name,
+                rendered.append({"shifted": False, "k": max(-(2 ** 31 - 1), q_literal(coef, acc_frac + 32 - s.frac)), "x": s.c_name,
                                  "real": coef})
         # a product term is floored (below 1 LSB of the accumulator) with k rounded (1/4 LSB at
         # |x| = 2^31), a +-x term finer than the accumulator is rounded (1/2 LSB), then out is rounded
         lsb = 2.0 ** -acc_frac
         out.error = (sum(abs(c) * s.error for c, s in terms) + 1.25 * len(products) * lsb
-                     + sum(0.5 * lsb for c, s in terms if abs(c) == 1.0 and s.frac > acc_frac) + 0.5 * out.lsb)
+                     + sum(0.5 * lsb for f in shifted if f is not None and f > acc_frac) + 0.5 * out.lsb)
         self.op("lincomb", out, terms=rendered, acc_frac=acc_frac, shift=acc_frac - out.frac,
-                comment=comment)
+                clamp=clamp, comment=comment)
 
     def mul(self, out: Signal, a: Signal, b: Signal, comment: str, negate: bool = False) -> None:
         out.error = a.range * b.error + b.range * a.error + 0.5 * out.lsb
@@ -365,7 +377,7 @@ class _ChannelBuilder:
             fls_a.update_gain = gsa
         self.op("fls", fls_a.out, fls=fls_a, comment=f"â = theta_a . zeta_a (18), theta_a update (36)")
         if fls_b is not None:
-            fls_b.store_zeta = True
+            fls_b.store_zeta = ad.gamma_theta_b > 0      # kept for its update once u is known
             self.op("fls", fls_b.out, fls=fls_b, comment="b̂ = theta_b . zeta_b (18)")
             b_hat = self.sig("bhat", declared=fls_b.theta.high)
             self.op("clamp", b_hat, x=fls_b.out.c_name, x_frac=fls_b.out.frac, lo=cfg.b_min, hi=fls_b.theta.high,
@@ -396,7 +408,7 @@ class _ChannelBuilder:
             self.op("add_const", sden, x=sabs.c_name, x_frac=sabs.frac, value=comp.epsilon,
                     comment=f"|s| + {comp.epsilon:g}")
             rse = self.sig("rse", declared=1.0 / comp.epsilon)
-            self.op("recip", rse, x=sden.c_name, x_frac=sden.frac, numerator=1.0, comment="1 / (|s| + eps_c)")
+            self.op("recip", rse, x=sden.c_name, x_frac=sden.frac, comment="1 / (|s| + eps_c)")
             rse.error = rse.range * RECIP_REL_ERROR + 0.5 * rse.lsb
             cross = self.sig("cross")
             self.mul(cross, qx, rse, "ê^T Pc Lo e~1 / (|s| + eps_c) (56)")
@@ -418,16 +430,15 @@ class _ChannelBuilder:
         self.lincomb(num, terms, "-â + r^(n) - Kc^T ê + u_s (23)")
         u = self.sig("u", declared=u_max)
         if fls_b is None:
-            inv_b = 1.0 / (cfg.b + cfg.epsilon)
-            invb = self.sig("invb", declared=inv_b)
-            self.op("const", invb, value=inv_b, comment=f"1 / (b + eps), b = {cfg.b:g} known")
+            self.lincomb(u, [(1.0 / (cfg.b + cfg.epsilon), num)],
+                         f"u = (..) / (b + eps), b = {cfg.b:g} known, control limits (23)", clamp=(u_lo, u_hi))
         else:
             bden = self.sig("bden", declared=fls_b.theta.high + cfg.epsilon)
             self.op("add_const", bden, x=b_hat.c_name, x_frac=b_hat.frac, value=cfg.epsilon, comment="b̂ + eps")
             invb = self.sig("invb", declared=1.0 / (cfg.b_min + cfg.epsilon))
-            self.op("recip", invb, x=bden.c_name, x_frac=bden.frac, numerator=1.0, comment="1 / (b̂ + eps)")
-        self.op("mul_clamp", u, a=num.c_name, b=invb.c_name, shift=num.frac + invb.frac - u.frac,
-                lo=u_lo, hi=u_hi, comment="u = (..) / (b̂ + eps), control limits (23)")
+            self.op("recip", invb, x=bden.c_name, x_frac=bden.frac, comment="1 / (b̂ + eps)")
+            self.op("mul_clamp", u, a=num.c_name, b=invb.c_name, shift=num.frac + invb.frac - u.frac,
+                    lo=u_lo, hi=u_hi, comment="u = (..) / (b̂ + eps), control limits (23)")
         # adaptive laws (36), (38): the theta_b update needs u
         if fls_b is not None and ad.gamma_theta_b > 0:
             gsb = self.sig("gsb", declared=self.plan.ts * ad.gamma_theta_b * s_sig.range * u_max)
@@ -445,19 +456,26 @@ class _ChannelBuilder:
         if uses_jb and ad.gamma_Jb > 0:
             uabs = self.sig("uabs", declared=u_max)
             self.op("abs", uabs, x=u.c_name, comment="|u|")
+        increments = {}               # (gain, accumulator format) -> ts gamma |s|: Ja and delta share it when equal
         for name, rate, extra in (("Ja", ad.gamma_Ja, None), ("Jb", ad.gamma_Jb, uabs),
                                   ("delta", ad.gamma_delta, None)):
             if rate <= 0 or (name == "Jb" and not uses_jb):
                 continue
             gain = self.plan.ts * rate
-            inc = self.sig(f"d{name}", declared=gain * s_sig.range * (extra.range if extra else 1.0))
-            inc.frac = max(inc.frac, accs[name].frac + 1)   # an increment below 2^30 LSB of the high word
-            if extra is None:
-                self.lincomb(inc, [(gain, sabs_all)], f"ts gamma_{name} |s| (38)")
+            key = (gain, accs[name].frac)
+            if extra is None and key in increments:
+                inc = increments[key]
             else:
-                g = self.sig(f"g{name}", declared=gain * s_sig.range)
-                self.lincomb(g, [(gain, sabs_all)], f"ts gamma_{name} |s|")
-                self.mul(inc, g, extra, f"ts gamma_{name} |s| |u| (38)")
+                inc = self.sig(f"d{name}", declared=gain * s_sig.range * (extra.range if extra else 1.0))
+                # at most the low word's resolution (one rounding), an increment below 2^30 LSB of the high word
+                inc.frac = max(min(inc.frac, accs[name].frac + EXT_BITS), accs[name].frac + 1)
+                if extra is None:
+                    increments[key] = inc
+                    self.lincomb(inc, [(gain, sabs_all)], f"ts gamma_{name} |s| (38)")
+                else:
+                    g = self.sig(f"g{name}", declared=gain * s_sig.range)
+                    self.lincomb(g, [(gain, sabs_all)], f"ts gamma_{name} |s|")
+                    self.mul(inc, g, extra, f"ts gamma_{name} |s| |u| (38)")
             self.op("acc_add", None, acc=accs[name], index="0", delta=inc.c_name, delta_frac=inc.frac,
                     comment=f"{name} += ts gamma |s|{' |u|' if extra else ''}, kept in [0, {accs[name].high:g}] (38)")
         # observer (27), exact ZOH: ê <- Ad ê + Bd e1
@@ -479,7 +497,7 @@ class _ChannelBuilder:
         flss = [fls_a] + ([fls_b] if fls_b else [])
         self.op("store", None, pairs=[(f"s->u[{c}]", u.c_name)], comment="u⁻ of the next period")
         return ChannelPlan(c, cfg.name, n, self.ref_offset, self.signals, self.pre_ops, self.ops, flss, accs,
-                           [e.frac for e in ehat], u.frac, u_lo, u_hi)
+                           [e.frac for e in ehat], u.frac)
 
     def _fls(self, approx: Approximator, function: str) -> FLSPlan:
         f = approx.fls

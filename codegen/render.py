@@ -81,7 +81,7 @@ def context(plan: Plan, config) -> dict:
     data_bytes = param_bytes * sum(a["count"] for a in accs)
     header = list(IMAGE_MAGIC) + [IMAGE_VERSION, 0 if fixed else 1] + list(dhash.to_bytes(4, "little")) \
         + list(data_bytes.to_bytes(2, "little"))
-    state_fields = []
+    state_fields = []             # in struct order: the 32-bit words, then the 16-bit low words (no padding)
     num_t = "int32_t" if fixed else "float"
     for ch in plan.channels:
         state_fields.append({"ctype": num_t, "name": f"c{ch.index}_ehat", "count": ch.n,
@@ -129,10 +129,7 @@ def context(plan: Plan, config) -> dict:
 def layout(plan: Plan, ctx: dict) -> dict:
     """What a host harness needs to talk to the generated code (written as layout.json)."""
     fields = [{"name": "overflow_count", "ctype": "uint32_t", "count": 1}]
-    fields += [{"name": f["name"], "ctype": f["ctype"], "count": f["count"]}
-               for f in ctx["state_fields"] if f["ctype"] not in ("uint16_t",)]
-    fields += [{"name": f["name"], "ctype": f["ctype"], "count": f["count"]}
-               for f in ctx["state_fields"] if f["ctype"] == "uint16_t"]
+    fields += [{"name": f["name"], "ctype": f["ctype"], "count": f["count"]} for f in ctx["state_fields"]]
     fields.append({"name": "import_staging", "ctype": "uint8_t", "count": ctx["export"]["header_bytes"] + 2})
     channels = []
     for ch in plan.channels:
