@@ -199,3 +199,40 @@ def test_example2_avr_image_runs_in_qemu(example2_bench_image):
     assert "__usmulhisi3" not in symbols and "__mulhisi3" not in symbols
     text = run_qemu_serial_stdout(elf, "atmega328p", timeout_s=120)
     assert "DONE" in text
+
+
+def test_one_bit_rounding_shift_cannot_overflow(tmp_path):
+    """x shifted right by one bit with round-half-up, as the generated C writes it, for every int32 x.
+
+    The form ((x >> 0) + 1) >> 1 overflows at INT32_MAX; the C uses
+    (x >> 1) + (x & 1). Checked under -fsanitize=undefined at the edges and at
+    random values against floor((x + 1) / 2) in 64 bits.
+    """
+    import re
+    cfg = load_config(EXAMPLES / "two_link_manipulator.toml")
+    plan, _ = _generate(tmp_path, cfg, build_scenario(cfg, duration=0.05), "pr")
+    text = (tmp_path / "gen" / "pr_controller.c").read_text()
+    assert ">> 0) + 1)" not in text
+    m = re.search(r"\(\((\S+) >> 1\) \+ \(\1 & 1\)\)", text)
+    assert m, "no one-bit rounding shift in the generated C"
+    form = m.group(0).replace(m.group(1), "x")
+    (tmp_path / "shift.c").write_text(f"""
+#include <stdint.h>
+#include <stdio.h>
+static int32_t round1(int32_t x) {{ return {form}; }}
+int main(void)
+{{
+    int32_t edges[] = {{ INT32_MAX, INT32_MAX - 1, INT32_MIN, INT32_MIN + 1, -3, -2, -1, 0, 1, 2, 3 }};
+    uint32_t k, r = 12345u;
+    for (k = 0; k < sizeof edges / sizeof edges[0] + 100000u; k++) {{
+        int32_t x = k < sizeof edges / sizeof edges[0] ? edges[k] : (int32_t)(r = r * 1664525u + 1013904223u);
+        int64_t want = ((int64_t)x + 1) >> 1;
+        if ((int64_t)round1(x) != want) {{ printf("%ld\\n", (long)x); return 1; }}
+    }}
+    return 0;
+}}
+""")
+    exe = tmp_path / "shift"
+    subprocess.run(["gcc", "-std=c99", "-O1", "-fsanitize=undefined", "-fno-sanitize-recover", str(tmp_path / "shift.c"),
+                    "-o", str(exe)], check=True)
+    assert subprocess.run([str(exe)]).returncode == 0
