@@ -208,6 +208,15 @@ def qemu_atmega328p_command(elf: str | os.PathLike, serial: str) -> list[str]:
     return [QEMU_AVR, "-M", "uno", "-nographic", "-monitor", "none", "-bios", str(elf), "-serial", serial]
 
 
+def _qemu_for(target: str, icount: bool):
+    """(executable, command builder(image, serial)) of the QEMU machine for a target."""
+    if target == "stm32f1":
+        return QEMU_ARM, (lambda image, serial: qemu_stm32f1_command(image, serial, icount))
+    if target == "atmega328p":
+        return QEMU_AVR, qemu_atmega328p_command
+    raise ValueError(f"target must be 'stm32f1' or 'atmega328p', not {target!r}")
+
+
 @contextlib.contextmanager
 def _qemu_tcp(exe: str, build_cmd, elf, log_dir, start_timeout_s: float) -> Iterator[Emulator]:
     _require(exe)
@@ -239,14 +248,13 @@ def qemu_stm32f1(elf: str | os.PathLike, icount: bool = True, log_dir: str | os.
     icount=True: deterministic, instruction-counted virtual time (see ICOUNT);
     the firmware then reports step costs in instructions.
     """
-    return _qemu_tcp(QEMU_ARM, lambda image, serial: qemu_stm32f1_command(image, serial, icount),
-                     elf, log_dir, start_timeout_s)
+    return _qemu_tcp(*_qemu_for("stm32f1", icount), elf, log_dir, start_timeout_s)
 
 
 def qemu_atmega328p(elf: str | os.PathLike, log_dir: str | os.PathLike | None = None,
                     start_timeout_s: float = START_TIMEOUT_S):
     """QEMU uno (ATmega328P) running elf, USART0 on a TCP port (timers not cycle-accurate)."""
-    return _qemu_tcp(QEMU_AVR, qemu_atmega328p_command, elf, log_dir, start_timeout_s)
+    return _qemu_tcp(*_qemu_for("atmega328p", False), elf, log_dir, start_timeout_s)
 
 
 # ---- host build on a PTY ---------------------------------------------------------
@@ -332,12 +340,7 @@ def run_qemu_serial_stdout(elf: str | os.PathLike, target: str, timeout_s: float
 
     target: "stm32f1" (with -icount when icount) or "atmega328p".
     """
-    if target == "stm32f1":
-        exe, build = QEMU_ARM, (lambda image, serial: qemu_stm32f1_command(image, serial, icount))
-    elif target == "atmega328p":
-        exe, build = QEMU_AVR, qemu_atmega328p_command
-    else:
-        raise ValueError(f"target must be 'stm32f1' or 'atmega328p', not {target!r}")
+    exe, build = _qemu_for(target, icount)
     _require(exe)
     image = _check_image(elf)
     log = _new_log(f"{exe}-", log_dir)
