@@ -56,8 +56,8 @@ def _print_design(d: dict) -> None:
         for key in ("Pc", "Po"):
             rows = str(np.array(ch[key])).replace("\n", "\n       ")
             print(f"  {key} = {rows}")
-        print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  b = {ch['b'] if ch['b'] is not None else 'estimated'}"
-              f", b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
+        b = f"b = {ch['b']:g} known" if ch["b"] is not None else f"b estimated, sign {'+' if ch['b_sign'] > 0 else '-'}"
+        print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  {b}, b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
     for f in d["fls"]:
         print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {len(f['inputs'])} inputs, sets {f['sets']}, "
               f"{f['rules']} rules (at most {f['max_active_rules']} fire), {f['parameters']} parameters")

@@ -31,6 +31,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 BOUND_METHODS = ("projection", "leakage")
+THETA_LIMIT = 1e3             # default far end of a consequent box
 
 
 # --------------------------------------------------------------------------
@@ -106,7 +107,8 @@ class ChannelConfig:
     Qo: list[list[float]]
     epsilon: float
     b: float | None        # known input gain, or None when fls_b estimates it
-    b_min: float
+    b_min: float           # |b̂| >= b_min (errata (24))
+    b_sign: int            # the known sign of b (+1 or -1): of b, or of fls_b's box
     u_range: tuple[float, float]
     fls_a: FLSConfig
     fls_b: FLSConfig | None
@@ -165,8 +167,9 @@ def _poles(n: int) -> Callable[[Any, str], list[complex]]:
 
 
 def _read_fls(table: Table, function: str, channel_index: int, channel_names: list[str],
-              orders: list[int]) -> FLSConfig:
-    """An FLS table: its inputs here, its memberships by IT3FLS.from_spec (the spec's validator)."""
+              orders: list[int], b_min: float | None = None) -> FLSConfig:
+    """An FLS table: its inputs here, its memberships by IT3FLS.from_spec (the spec's validator);
+    fls_b's consequent box by :func:`_b_box` with the channel's ``b_min``."""
     raw_inputs = table.get("inputs", as_given)
     if not isinstance(raw_inputs, list) or not raw_inputs:
         raise ConfigError(table.key("inputs"), "expected a non-empty list of input tables")
@@ -201,14 +204,42 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
         raise err.with_prefix(table.path) from None
     if function == "a":
         theta0 = table.get("theta0", number, 0.0)
-        theta_range = table.get("theta_range", range_pair, (-1e3, 1e3))
+        theta_range = table.get("theta_range", range_pair, (-THETA_LIMIT, THETA_LIMIT))
+        if not theta_range[0] <= theta0 <= theta_range[1]:
+            raise ConfigError(table.key("theta0"), f"{theta0:g} is outside theta_range {list(theta_range)}")
     else:
-        theta0 = table.get("theta0", positive, 1.0)
-        theta_range = table.get("theta_range", range_pair, (0.0, 1e3))
-    if not theta_range[0] <= theta0 <= theta_range[1]:
-        raise ConfigError(table.key("theta0"), f"{theta0:g} is outside theta_range {list(theta_range)}")
+        theta0, theta_range = _b_box(table, b_min)
     table.finish()
     return FLSConfig(function, inputs, fls, theta0, theta_range, table.path)
+
+
+def _b_box(table: Table, b_min: float) -> tuple[float, tuple[float, float]]:
+    """theta0 and the box of fls_b's consequents: on the side of 0 of b's known sign, |θb| >= b_min.
+
+    The side is theta_range's (a range across 0 is refused), else theta0's, else positive; the part
+    of the range nearer 0 than b_min is cut off (errata (24)). theta0 defaults to the box's value
+    nearest sign(b) 1.
+    """
+    theta0 = table.get("theta0", number, None)
+    if table.has("theta_range"):
+        low, high = table.get("theta_range", range_pair)
+        if low < 0.0 < high:
+            raise ConfigError(table.key("theta_range"), f"[{low:g}, {high:g}] contains 0: "
+                              "the sign of b must be known: give a range on one side of 0")
+        sign = 1 if low >= 0.0 else -1
+    elif theta0 == 0.0:
+        raise ConfigError(table.key("theta0"), "0 gives no sign of b: give a nonzero theta0 or a theta_range")
+    else:
+        sign = -1 if theta0 is not None and theta0 < 0.0 else 1
+        low, high = (0.0, THETA_LIMIT) if sign > 0 else (-THETA_LIMIT, 0.0)
+    box = (max(low, b_min), high) if sign > 0 else (low, min(high, -b_min))
+    if not box[0] < box[1]:
+        raise ConfigError(table.key("theta_range"), f"[{low:g}, {high:g}] has no part beyond b_min = {b_min:g}")
+    if theta0 is None:
+        theta0 = min(max(float(sign), box[0]), box[1])
+    elif not box[0] <= theta0 <= box[1]:
+        raise ConfigError(table.key("theta0"), f"{theta0:g} is outside [{box[0]:g}, {box[1]:g}] (b_min applies)")
+    return theta0, box
 
 
 def _read_fls_input(table: Table, own: int, names: list[str], orders: list[int]) -> FLSInput:
@@ -295,19 +326,16 @@ def _read_channel(table: Table, index: int, names: list[str], orders: list[int])
             raise ConfigError(table.key(gain_key), f"give exactly one of {poles_key} and {gain_key}")
         gains[poles_key] = table.get(poles_key, _poles(n), None)
         gains[gain_key] = table.get(gain_key, vector(n), None)
-    b = table.get("b", positive, None)
+    b = table.get("b", number, None)
+    if b == 0.0:
+        raise ConfigError(table.key("b"), "b = 0: the input does not act on the output")
     b_min = table.get("b_min", positive, 1e-2)
     fls_a = _read_fls(table.table("fls_a", required=True), "a", index, names, orders)
     fls_b_table = table.table("fls_b")
     if (b is None) == (fls_b_table is None):
         raise ConfigError(table.key("b"), "give either a known input gain b or an fls_b to estimate it")
-    fls_b = _read_fls(fls_b_table, "b", index, names, orders) if fls_b_table else None
-    if fls_b is not None:
-        if fls_b.theta_range[0] < b_min:
-            fls_b.theta_range = (b_min, fls_b.theta_range[1])
-        if not fls_b.theta_range[0] <= fls_b.theta0 <= fls_b.theta_range[1]:
-            raise ConfigError(f"{fls_b.key}.theta0",
-                              f"{fls_b.theta0:g} is outside [{fls_b.theta_range[0]:g}, {fls_b.theta_range[1]:g}] (b_min applies)")
+    fls_b = _read_fls(fls_b_table, "b", index, names, orders, b_min) if fls_b_table else None
+    b_sign = (1 if b > 0 else -1) if fls_b is None else (1 if fls_b.theta_range[0] > 0 else -1)
     reference = table.get("reference", lambda v, k: read_reference(v, k, n), ConstantReference())
     channel = ChannelConfig(
         name=name, order=n, output=output, input=input_name,
@@ -316,7 +344,7 @@ def _read_channel(table: Table, index: int, names: list[str], orders: list[int])
         Qc=table.get("Qc", square_matrix(n), square_matrix(n)(1.0, "Qc")),
         Qo=table.get("Qo", square_matrix(n), square_matrix(n)(1.0, "Qo")),
         epsilon=table.get("epsilon", positive, 1e-3),
-        b=b, b_min=b_min,
+        b=b, b_min=b_min, b_sign=b_sign,
         u_range=table.get("u_limit", range_pair, (-1e6, 1e6)),
         fls_a=fls_a, fls_b=fls_b,
         adaptation=_read_adaptation(table.section("adaptation"), fls_b is not None),

@@ -10,14 +10,14 @@ Per channel, with ``e_1 = y - r`` measured and ``e~_1 = e_1 - ê_1``:
 * FLS inputs: ``x̂ = ê + [r .. r^(n-1)]`` of any channel, or another
   channel's control of the previous period (decision: breaks the algebraic
   loop of Example 3), each divided by its scale;
-* ``â = theta_a . zeta_a`` (18); ``b̂ = theta_b . zeta_b`` floored at ``b_min``
-  (errata (24)), or the known ``b``;
+* ``â = theta_a . zeta_a`` (18); ``b̂ = theta_b . zeta_b`` kept at ``|b̂| >= b_min``
+  on the side of b's known sign ``sgn`` (errata (24)), or the known ``b``;
 * surrogate ``s = kappa e~_1`` for ``e~^T Po Pi`` (decision, errata (36));
-* compensator (56): ``u_s = -tanh(s / w) {Ĵa + Ĵb |u⁻| + δ̂ + eps u⁻ +
+* compensator (56): ``u_s = -tanh(s / w) {Ĵa + Ĵb |u⁻| + δ̂ + eps sgn u⁻ +
   ê^T Pc Lo e~_1 / (|s| + eps_c)}``, ``u⁻`` the previous control (decision,
   errata (40));
-* control law (23): ``u = (-â + r^(n) - Kc^T ê + u_s) / (b̂ + eps)``, then the
-  control limits;
+* control law (23): ``u = (-â + r^(n) - Kc^T ê + u_s) / (b̂ + eps sgn)``, then
+  the control limits;
 * adaptive laws (36), (38): explicit Euler at ts, then the bound;
 * observer (27): ``ê ← Ad ê + Bd e_1`` (exact ZOH, :mod:`codegen.design`).
 """
@@ -142,6 +142,7 @@ class Controller:
             e1 = y[c] - r[0]
             etilde1 = e1 - st.ehat[0]
             comp = ch.compensator
+            sgn = ch.b_sign
 
             # FLS approximations (18)
             fa = self.fls_a[c]
@@ -154,7 +155,8 @@ class Controller:
             else:
                 idx_b, zl_b, zu_b = fb.fls.active_basis(fb.normalized_inputs(xhat, u_prev))
                 m_b = fb.fls.n_rules
-                b_hat = max(float(st.theta_b[idx_b] @ zl_b + st.theta_b[m_b + idx_b] @ zu_b), ch.b_min)
+                b_raw = float(st.theta_b[idx_b] @ zl_b + st.theta_b[m_b + idx_b] @ zu_b)
+                b_hat = sgn * max(sgn * b_raw, ch.b_min)
 
             # Surrogate of e~^T Po Pi (decision: s = kappa e~_1)
             s = des.surrogate_gain * etilde1 if s_override is None else s_override[c]
@@ -163,12 +165,12 @@ class Controller:
             PcLo_ehat = float(st.ehat @ des.PcLo)
             cross_num = PcLo_ehat * etilde1
             cross = cross_num / (abs(s) + comp.epsilon) if comp.cross_term else 0.0
-            brace = st.Ja + st.Jb * abs(st.u) + st.delta + ch.epsilon * st.u + cross
+            brace = st.Ja + st.Jb * abs(st.u) + st.delta + sgn * ch.epsilon * st.u + cross
             u_s = -math.tanh(s / comp.width) * brace
 
-            # Control law (23); b̂ >= b_min > 0 so sign(b̂) = 1
+            # Control law (23); |b̂| >= b_min, so sign(b̂) = sgn, b's known sign
             numerator = -a_hat + r[-1] - float(des.Kc @ st.ehat) + u_s
-            u_unsat = numerator / (b_hat + ch.epsilon)
+            u_unsat = numerator / (b_hat + sgn * ch.epsilon)
             u = min(max(u_unsat, ch.u_range[0]), ch.u_range[1])
 
             if not self.freeze_adaptation:

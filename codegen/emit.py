@@ -174,9 +174,10 @@ def _mul(op: ir.Mul, t: Target) -> str:
 
 def _mul_clamp(op: ir.MulClamp, t: Target) -> str:
     o, a, b = op.out, op.a.c_name, op.b.c_name
+    sign = "-" if op.negate else ""
     if not t.fixed:
-        return f"    /* {op.comment} */\n    {o.c_name} = {_clamped(t, f'{a} * {b}', op.lo, op.hi, o.frac)};\n"
-    product = shift_round(f"(int64_t){a} * {b}", op.shift)
+        return f"    /* {op.comment} */\n    {o.c_name} = {_clamped(t, f'{sign}{a} * {b}', op.lo, op.hi, o.frac)};\n"
+    product = shift_round(f"{sign}(int64_t){a} * {b}", op.shift)
     return (f"    /* {op.comment} */\n    {o.c_name} = {_clamped(t, product, op.lo, op.hi, o.frac)};   "
             f"/* [{real(op.lo)}, {real(op.hi)}] */\n")
 

@@ -126,7 +126,7 @@ class FLSPlan:
     n_b: int                  # the firing products are formed over inputs 0..n-n_b-1 and n-n_b..n-1
     level_headroom: int       # each level's contribution to zeta (Q0.32) is shifted right by this
     zeta_error: float         # bound on sum over the firing rules of |zeta_C - zeta| (bounds.fls_zeta_error)
-    out: Signal               # theta . zeta (18): â, or b̂ before the b_min floor
+    out: Signal               # theta . zeta (18): â, or b̂ before its b_min clamp
     max_active: int
     update: str               # "fused": (36) inside the evaluation; "after_u": zeta kept for (36) once u is known; "none"
     update_shift: int         # the increment g zeta has 16 + update_shift more fractional bits than theta
@@ -195,11 +195,12 @@ class Mul:
 
 @dataclass(frozen=True)
 class MulClamp:
-    """out = a b clamped to [lo, hi] by design."""
+    """out = (+-) a b clamped to [lo, hi] by design."""
     out: Signal
     a: Signal
     b: Signal
     shift: int
+    negate: bool
     lo: float
     hi: float
     comment: str

@@ -182,7 +182,8 @@ class _ChannelBuilder:
     def build_control(self, channels: list["_ChannelBuilder"]) -> ChannelPlan:
         """Approximators, compensator, control law, adaptive laws and observer of the channel."""
         cfg, des, c = self.cfg, self.des, self.c
-        n, ad, comp, ts = cfg.order, cfg.adaptation, cfg.compensator, self.context.ts
+        n, ad, comp, ts, sgn = cfg.order, cfg.adaptation, cfg.compensator, self.context.ts, cfg.b_sign
+        pm, neg = ("+", "") if sgn > 0 else ("-", "-")       # spelling sgn in the comments
         ehat, etilde1, u_max = self.ehat, self.etilde1, self.u_max
         u_lo, u_hi = cfg.u_range
 
@@ -213,8 +214,10 @@ class _ChannelBuilder:
                     self.fmt("gain_theta_b", declared=ts * ad.gamma_theta_b * s.range * u_max), _theta_frac(approx_b))
             fls_b = self._fls(approx_b, "b", channels, "after_u" if gain_theta_b_fmt else "none", shift_b)
             self._add(FLSEval(fls_b, None, "b̂ = theta_b . zeta_b (18)"))
-            b_hat = self.unary(Clamp, self.fmt("b_hat", declared=fls_b.theta.high), fls_b.out,
-                               "b̂ >= b_min (errata (24))", lo=cfg.b_min, hi=fls_b.theta.high)
+            lo, hi = (cfg.b_min, fls_b.theta.high) if sgn > 0 else (fls_b.theta.low, -cfg.b_min)
+            b_hat = self.unary(Clamp, self.fmt("b_hat", declared=max(-lo, hi)), fls_b.out,
+                               "b̂ >= b_min (errata (24))" if sgn > 0 else "b̂ <= -b_min, b < 0 (errata (24))",
+                               lo=lo, hi=hi)
 
         # compensator (56), with the previous control u⁻ in place of u (errata (40))
         accs = {}
@@ -224,7 +227,7 @@ class _ChannelBuilder:
                                  high, initial, f"bound estimate {name} of channel {cfg.name} (38)")
         J = {name: Signal(f"c{c}_{name}", param(self.context.prefix.upper(), acc, "hi", 0), acc.high, acc.frac, "declared")
              for name, acc in accs.items()}
-        brace_terms = [(1.0, J["Ja"]), (1.0, J["delta"]), (cfg.epsilon, self.u_prev, "epsilon")]
+        brace_terms = [(1.0, J["Ja"]), (1.0, J["delta"]), (sgn * cfg.epsilon, self.u_prev, f"{neg}epsilon")]
         uses_jb = fls_b is not None and (ad.gamma_Jb > 0 or ad.Jb0 > 0)
         if uses_jb:
             u_prev_abs = self.unary(Abs, self.fmt("u_prev_abs", declared=u_max), self.u_prev, "|u⁻|")
@@ -241,7 +244,7 @@ class _ChannelBuilder:
             s_den_inv = self._recip(self.fmt("s_den_inv", declared=1.0 / comp.epsilon), s_den, "1 / (|s| + eps_c)")
             cross = self.mul(self.fmt("cross"), cross_num, s_den_inv, "ê^T Pc Lo e~1 / (|s| + eps_c) (56)")
             brace_terms.append((1.0, cross))
-        brace = self.lincomb(self.fmt("brace"), brace_terms, "{Ĵa + Ĵb|u⁻| + δ̂ + eps u⁻ + cross} (56)")
+        brace = self.lincomb(self.fmt("brace"), brace_terms, f"{{Ĵa + Ĵb|u⁻| + δ̂ {pm} eps u⁻ + cross}} (56)")
         tanh_arg_fmt = replace(self.fmt("tanh_arg", declared=TANH_MAX), frac=TANH_X_FRAC)   # the runtime's tanh format
         tanh_arg = self.lincomb(tanh_arg_fmt, [(1.0 / comp.width, s, "1/width")], f"s / width, width = {comp.width:g}")
         tanh_s = self.unary(Tanh, self.fmt("tanh_s", unit=True), tanh_arg, "tanh(s / width) (56)",
@@ -252,17 +255,22 @@ class _ChannelBuilder:
         terms = [(-1.0, fls_a.out), (1.0, self.refs[n]), (1.0, u_s)]
         terms += [(-float(k), e, f"-Kc[{j}]") for j, (k, e) in enumerate(zip(des.Kc, ehat))]
         numerator = self.lincomb(self.fmt("numerator"), terms, "-â + r^(n) - Kc^T ê + u_s (23)")
+        # b̂ + eps sgn = sgn (|b̂| + eps): the reciprocal of the magnitude, the sign in the product
         u_fmt = self.fmt("u", declared=u_max)
         if fls_b is None:
-            u = self.lincomb(u_fmt, [(1.0 / (cfg.b + cfg.epsilon), numerator, "1/(b + epsilon)")],
-                             f"u = (..) / (b + eps), b = {cfg.b:g} known, control limits (23)", clamp=(u_lo, u_hi))
+            u = self.lincomb(u_fmt, [(1.0 / (cfg.b + sgn * cfg.epsilon), numerator, f"1/(b {pm} epsilon)")],
+                             f"u = (..) / (b {pm} eps), b = {cfg.b:g} known, control limits (23)", clamp=(u_lo, u_hi))
         else:
-            b_den = self.unary(AddConst, self.fmt("b_den", declared=fls_b.theta.high + cfg.epsilon), b_hat,
-                              "b̂ + eps", value=cfg.epsilon)
-            b_den_inv = self._recip(self.fmt("b_den_inv", declared=1.0 / (cfg.b_min + cfg.epsilon)), b_den, "1 / (b̂ + eps)")
+            b_mag, mag = b_hat, "b̂" if sgn > 0 else "|b̂|"
+            if sgn < 0:
+                b_mag = self.unary(Abs, self.fmt("b_hat_abs", declared=b_hat.range), b_hat, "|b̂|")
+            b_den = self.unary(AddConst, self.fmt("b_den", declared=b_mag.range + cfg.epsilon), b_mag,
+                               f"{mag} + eps", value=cfg.epsilon)
+            b_den_inv = self._recip(self.fmt("b_den_inv", declared=1.0 / (cfg.b_min + cfg.epsilon)), b_den,
+                                    f"1 / ({mag} + eps)")
             u = u_fmt.signal()
-            self._add(MulClamp(u, numerator, b_den_inv, numerator.frac + b_den_inv.frac - u.frac, u_lo, u_hi,
-                               "u = (..) / (b̂ + eps), control limits (23)"))
+            self._add(MulClamp(u, numerator, b_den_inv, numerator.frac + b_den_inv.frac - u.frac, sgn < 0, u_lo, u_hi,
+                               f"u = {neg}(..) / ({mag} + eps), control limits (23)"))
 
         # adaptive laws (36), (38): the theta_b update needs u
         if fls_b is not None and fls_b.update != "none":
@@ -343,7 +351,7 @@ class _ChannelBuilder:
         iw_frac = t_frac + 2
         zeta_error = bounds.fls_zeta_error(f, t_frac)
         theta_bound = max(abs(lo), abs(hi))
-        out_name = "a_hat" if function == "a" else "b_hat_raw"      # b̂ is floored at b_min afterwards
+        out_name = "a_hat" if function == "a" else "b_hat_raw"      # b̂ is clamped to |b̂| >= b_min afterwards
         out = Signal(f"c{self.c}_{out_name}", f"v_c{self.c}_{out_name}", theta_bound, theta_frac, "declared", None,
                      bounds.fls_output_error(theta_bound, zeta_error, f.n_inputs, 2.0 ** -theta_frac))
         strides = tuple(int(np.prod(f.n_sets[i + 1:])) for i in range(f.n_inputs))

@@ -115,7 +115,7 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
             "Pc": _matrix(des.Pc), "Po": _matrix(des.Po),
             "controller_poles": _poles(des.controller_poles), "observer_poles": _poles(des.observer_poles),
             "observer_Ad": _matrix(des.Ad), "observer_Bd": _matrix(des.Bd),
-            "surrogate_gain": des.surrogate_gain, "b": ch.b, "b_min": ch.b_min, "u_limit": list(ch.u_range),
+            "surrogate_gain": des.surrogate_gain, "b": ch.b, "b_sign": ch.b_sign, "b_min": ch.b_min, "u_limit": list(ch.u_range),
         })
     fls = []
     ctrl = scenario.controller

@@ -52,7 +52,7 @@ CASES = [
     ({"order = 2": "order = 3", "controller_poles = [-5, -5]": "controller_poles = [-5, -5, -5]",
       "observer_poles = [-20, -20]": "observer_poles = [-20, -20, -20]"}, "channel[0].order"),
     ({'kind = "sine"': 'kind = "square"'}, "channel[0].reference.kind"),
-    ({"b = 0.5": "b = -0.5"}, "channel[0].b"),
+    ({"b = 0.5": "b = 0"}, "channel[0].b"),
     ({"gamma_theta_a = 10.0": "gamma_theta_a = 'fast'"}, "channel[0].adaptation.gamma_theta_a"),
     ({"u_limit = 50.0": "u_limit = [5.0, -5.0]"}, "channel[0].u_limit"),
 ]
