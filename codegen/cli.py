@@ -48,7 +48,11 @@ def _codegen_options(args, **overrides) -> CodegenOptions:
 
 def _print_design(d: dict) -> None:
     np.set_printoptions(precision=5, suppress=True, linewidth=100)
-    print(f"design {d['source']}: ts = {d['ts']:g} s, duration = {d['duration']:g} s, plant {d['plant']['name']}")
+    plant = d["plant"]
+    print(f"design {d['source']}: ts = {d['ts']:g} s, duration = {d['duration']:g} s, "
+          + (f"plant {plant['name']}" if plant else "no plant"))
+    if plant and plant["unobserved_states"]:
+        print(f"  plant states no channel observes: {', '.join(plant['unobserved_states'])}")
     for ch in d["channels"]:
         print(f"\nchannel {ch['name']} (order {ch['order']}, output {ch['output']}, input {ch['input']})")
         print(f"  Kc = {np.array(ch['Kc'])}   controller poles {ch['controller_poles']}")
@@ -58,6 +62,8 @@ def _print_design(d: dict) -> None:
             print(f"  {key} = {rows}")
         print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  b = {ch['b'] if ch['b'] is not None else 'estimated'}"
               f", b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
+        if "model_b_x0" in ch:
+            print(f"  model at x0: b(x0) = {ch['model_b_x0']:.6g}, a(x0) = {ch['model_a_x0']:.6g}")
     for f in d["fls"]:
         print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {len(f['inputs'])} inputs, sets {f['sets']}, "
               f"{f['rules']} rules (at most {f['max_active_rules']} fire), {f['parameters']} parameters")

@@ -5,21 +5,29 @@ format"). Every key is checked once, here, when the file is read, with the
 readers of :mod:`codegen.validate`; the owners of a concept read its table:
 :meth:`codegen.fls.IT3FLS.from_spec` the FLS memberships,
 :func:`codegen.reference.read_reference` a reference,
-:func:`codegen.plants.read_disturbance` the disturbance, and a model's
-``param_schema`` its parameters. An unknown or invalid key raises
+:func:`codegen.plants.read_disturbance` the disturbance, a built-in model's
+``param_schema`` its parameters, :mod:`codegen.plant_sources` a plant given as
+equations or Python. With a plant, each channel's order is the relative
+degree of its output (:func:`codegen.plant_model.channel_dynamics`). An unknown or invalid key raises
 :class:`ConfigError` with the dotted key path from the root; :func:`load_config`
 adds the file, and the CLI prints both on one line and exits with status 2.
 """
 
 from __future__ import annotations
 
+import copy
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import casadi as ca
+
+from . import plant_sources
 from .errors import ConfigError, config_file
 from .fls import DEFAULT_SIGMA, IT3FLS
+from .plant_model import ChannelDynamics, PlantModel, PlantModelError, channel_dynamics
 from .plants import PLANT_MODELS, Disturbance, read_disturbance
 from .reference import ConstantReference, Reference, read_reference
 from .validate import (Table, as_given, at_least, boolean, choice, is_real, non_negative, number,
@@ -118,11 +126,14 @@ class ChannelConfig:
 
 @dataclass
 class PlantConfig:
-    model: str                          # a key of PLANT_MODELS
-    params: dict[str, float]            # checked overrides of the model's param_schema
+    model: str                          # a key of PLANT_MODELS, "equations" or "file.py:function"
+    params: dict[str, float]            # built in: checked overrides of the model's param_schema
     initial_state: list[float] | None   # None: the model's default
     substeps: int
     disturbance: Disturbance
+    dynamics: PlantModel = field(repr=False, default=None)
+    channels: tuple[ChannelDynamics, ...] = ()   # per config channel, from the model (parse_config)
+    fingerprint: str = ""               # SHA-256 of a Python model's file (the profile cache's key)
 
     @property
     def seed(self) -> int:
@@ -135,7 +146,7 @@ class Config:
     ts: float
     duration: float
     channels: list[ChannelConfig]
-    plant: PlantConfig
+    plant: PlantConfig | None          # None: no model (check, generate with --profile-from)
     raw: dict = field(repr=False, default_factory=dict)
 
 
@@ -286,7 +297,8 @@ def _read_compensator(table: Table) -> CompensatorConfig:
 def _read_channel(table: Table, index: int, names: list[str], orders: list[int]) -> ChannelConfig:
     name = names[index]
     table.get("name", string)
-    n = table.get("order", at_least(1))
+    n = orders[index]
+    table.get("order", at_least(1), None)
     output = table.get("output", string)
     input_name = table.get("input", string)
     gains = {}
@@ -337,28 +349,155 @@ def _state_vector(names: list[str]) -> Callable[[Any, str], list[float]]:
     return read
 
 
-def read_plant(value: Any, key: str) -> PlantConfig:
-    """The plant table at ``key``, checked against the model's schema (parameters, states, inputs)."""
+def read_plant(value: Any, key: str, base_dir: Path = Path(".")) -> PlantConfig:
+    """The plant table at ``key``: a built-in model checked against its schema, equations, or a
+    Python file (relative to ``base_dir``); its channels are derived later (:func:`parse_config`)."""
     table = Table(value, key)
-    model = table.get("model", choice(tuple(PLANT_MODELS)))
-    plant = PLANT_MODELS[model]
-    params_table = table.section("params")
-    given = {name: params_table.get(name, p.read, None) for name, p in plant.param_schema.items()}
-    params_table.finish(f"parameter of {model}")
+    model = table.get("model", string)
+    fingerprint = ""
+    if model in PLANT_MODELS:
+        builtin = PLANT_MODELS[model]
+        params_table = table.section("params")
+        given = {name: params_table.get(name, p.read, None) for name, p in builtin.param_schema.items()}
+        params_table.finish(f"parameter of {model}")
+        params = {name: value for name, value in given.items() if value is not None}
+        dynamics = builtin.model(params)
+    elif model == "equations":
+        params = plant_sources.read_params(table.section("params"))
+        dynamics = plant_sources.equations_model(table, params)
+    elif plant_sources.is_python_model(model):
+        params = plant_sources.read_params(table.section("params"))
+        dynamics, fingerprint = plant_sources.python_model(model, params, base_dir, table.key("model"))
+    else:
+        raise ConfigError(table.key("model"), f"must be one of {', '.join(PLANT_MODELS)}, \"equations\" or "
+                                              f"\"file.py:function\", got {model!r}")
+    plant_sources.checked(dynamics, table.key("model"))
     cfg = PlantConfig(
-        model=model,
-        params={name: value for name, value in given.items() if value is not None},
-        initial_state=table.get("initial_state", _state_vector(plant.state_names), None),
+        model=model, params=params,
+        initial_state=table.get("initial_state", _state_vector(dynamics.states), None),
         substeps=table.get("substeps", at_least(1), 4),
-        disturbance=table.get("disturbance", lambda v, k: read_disturbance(v, k, plant.input_names),
-                              Disturbance()),
+        disturbance=table.get("disturbance", lambda v, k: read_disturbance(v, k, dynamics.inputs), Disturbance()),
+        dynamics=dynamics, fingerprint=fingerprint,
     )
     table.finish()
     return cfg
 
 
+def _channel_dynamics(plant: PlantConfig, tables: list[Table]) -> tuple[ChannelDynamics, ...]:
+    """Each channel's (output, input) checked against the plant, and its dynamics from the model.
+
+    The controller is square: one channel per plant input, every input driven.
+    """
+    model = plant.dynamics
+    driven: dict[str, str] = {}
+    channels = []
+    for t in tables:
+        output, input_name = t.get("output", string), t.get("input", string)
+        if output not in model.outputs:
+            raise ConfigError(t.key("output"), f"the plant has outputs {', '.join(model.outputs)}, got {output!r}")
+        if input_name not in model.inputs:
+            raise ConfigError(t.key("input"), f"the plant has inputs {', '.join(model.inputs)}, got {input_name!r}")
+        if input_name in driven:
+            raise ConfigError(t.key("input"), f"input {input_name!r} is driven by two channels "
+                                              f"({driven[input_name]} and {t.path}): one channel per input")
+        driven[input_name] = t.path
+        try:
+            channels.append(channel_dynamics(model, output, input_name))
+        except PlantModelError as err:
+            raise ConfigError(t.path, str(err)) from None
+    idle = [name for name in model.inputs if name not in driven]
+    if idle:
+        raise ConfigError("channel", f"the plant has {len(model.inputs)} inputs and {len(tables)} "
+                                     f"channel{'s' if len(tables) != 1 else ''}; no channel drives "
+                                     f"{', '.join(idle)} (one channel per input)")
+    return tuple(channels)
+
+
+def _orders(tables: list[Table], plant: PlantConfig | None) -> list[int]:
+    """Each channel's order: the model's relative degree (a given ``order`` must agree), else ``order``."""
+    orders = []
+    for i, t in enumerate(tables):
+        if plant is None:
+            if not t.has("order"):
+                raise ConfigError(t.key("order"), "is required without a [plant] (with one, it is the "
+                                                  "relative degree of the model)")
+            orders.append(t.get("order", at_least(1)))
+            continue
+        ch = plant.channels[i]
+        given = t.get("order", at_least(1), None)
+        if given is not None and given != ch.order:
+            raise ConfigError(t.key("order"), f"output {ch.output!r} has relative degree {ch.order} with respect "
+                                              f"to input {ch.input!r} (input {ch.input!r} first appears in "
+                                              f"y^({ch.order})), got {given}")
+        orders.append(ch.order)
+    return orders
+
+
+def model_gains_at_x0(plant: PlantConfig) -> list[tuple[float, float]]:
+    """(a(x0), b(x0)) of each channel at the initial state, t = 0, zero inputs."""
+    model = plant.dynamics
+    x0 = plant.initial_state if plant.initial_state is not None else model.default_initial_state()
+    fn = ca.Function("ab", [model.x_vector, model.t, model.u_vector],
+                     [ca.vertcat(*[ch.a for ch in plant.channels]), ca.vertcat(*[ch.b for ch in plant.channels])])
+    a, b = fn(x0, 0.0, [0.0] * len(model.inputs))
+    return [(float(a[i]), float(b[i])) for i in range(len(plant.channels))]
+
+
+def _check_gain_signs(plant: PlantConfig, channels: list[ChannelConfig]) -> None:
+    """A known b, or the box of fls_b, has the sign of the model's b(x0)."""
+    for ch, (_, b_x0) in zip(channels, model_gains_at_x0(plant)):
+        given = ch.b if ch.b is not None else ch.fls_b.theta0
+        if b_x0 != 0.0 and (given > 0) != (b_x0 > 0):
+            key = f"{ch.key}.b" if ch.b is not None else f"{ch.fls_b.key}.theta_range"
+            raise ConfigError(key, f"the sign of b is wrong: the model's b(x0) = {b_x0:.6g} for output "
+                                   f"{ch.output!r} and input {ch.input!r}, the config's is {given:.6g}")
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """The document with each ``KEY=VALUE`` of ``--set`` applied (a copy): KEY a dotted path
+    (``plant.params.J``, ``channel[0].u_limit``), VALUE a TOML value (``0.02``, ``[-5, 5]``,
+    ``"type2"``). Missing tables on the path are created."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise ConfigError("--set", f"{key}: {text.strip()!r} is not a TOML value (a string needs quotes)") from None
+        node: Any = data
+        parts = key.split(".")
+        for depth, part in enumerate(parts):
+            match = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?", part)
+            if match is None:
+                raise ConfigError("--set", f"{key}: {part!r} is not a key (name or name[index])")
+            name, index = match.group(1), match.group(2)
+            last = depth == len(parts) - 1
+            if not isinstance(node, dict):
+                raise ConfigError("--set", f"{key}: {'.'.join(parts[:depth])} is not a table")
+            if index is None:
+                if last:
+                    node[name] = value
+                else:
+                    node = node.setdefault(name, {})
+                continue
+            items = node.get(name)
+            if not isinstance(items, list) or int(index) >= len(items):
+                raise ConfigError("--set", f"{key}: {name} has no element {index}")
+            if last:
+                items[int(index)] = value
+            else:
+                node = items[int(index)]
+    return data
+
+
 def parse_config(data: dict, source: str = "<config>") -> Config:
-    """Validate a parsed TOML document; ConfigError keys are relative to its root."""
+    """Validate a parsed TOML document; ConfigError keys are relative to its root.
+
+    A Python plant file is found relative to the directory of ``source``.
+    """
     top = Table(data, "")
     ts = top.get("ts", positive, 1e-3)
     duration = top.get("duration", positive, 10.0)
@@ -372,15 +511,20 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     for i, nm in enumerate(names):
         if names.index(nm) != i:
             raise ConfigError(f"channel[{i}].name", f"duplicate channel name {nm!r}")
-    orders = [t.get("order", at_least(1)) for t in tables]
+    base_dir = Path(source).parent if source != "<config>" else Path(".")
+    plant = top.get("plant", lambda v, k: read_plant(v, k, base_dir), None)
+    if plant is not None:
+        plant.channels = _channel_dynamics(plant, tables)
+    orders = _orders(tables, plant)
     channels = [_read_channel(t, i, names, orders) for i, t in enumerate(tables)]
-    plant = top.get("plant", read_plant)
+    if plant is not None:
+        _check_gain_signs(plant, channels)
     top.finish()
     return Config(source=source, ts=ts, duration=duration, channels=channels, plant=plant, raw=data)
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and validate a design file; a ConfigError names the file."""
+def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
+    """Read and validate a design file, with ``--set`` overrides; a ConfigError names the file."""
     path = Path(path)
     with config_file(str(path)):
         try:
@@ -393,4 +537,4 @@ def load_config(path: str | Path) -> Config:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
             raise ConfigError("", f"not valid TOML: {err}") from None
-        return parse_config(data, str(path))
+        return parse_config(apply_overrides(data, list(overrides)), str(path))

@@ -29,11 +29,14 @@ from typing import Callable
 import numpy as np
 
 from .config import Config, load_config
+from .controller import Controller
+from .design import design
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
 from .fileio import atomic_write, write_directory
 from .ir import Plan
 from .lower import DEFAULT_HEADROOM, build_plan
+from .plants import Plant
 from .render import check_prefix, render
 from .simulate import (SimResult, build_scenario, metrics, record_measurements, rms_rel_diff, run,
                        write_outputs)
@@ -106,9 +109,17 @@ class HilOptions:
 
 def describe(config: Config, fls_kind: str | None = None) -> dict:
     """The derived design (gains, Lyapunov matrices, discrete observer, FLS structure): ``it3gen check``."""
-    scenario = build_scenario(config, fls_kind=fls_kind)
+    designs = design(config)
+    ctrl = Controller(config, designs, fls_kind)
+    plant = None
+    if config.plant is not None:
+        pc = config.plant
+        plant = Plant(pc.model, pc.dynamics, list(pc.channels), pc.params, pc.initial_state, config.ts,
+                      pc.substeps, pc.disturbance).describe()
     channels = []
-    for ch, des in zip(config.channels, scenario.designs):
+    for c, (ch, des) in enumerate(zip(config.channels, designs)):
+        model_gains = {} if plant is None else {"model_a_x0": plant["channels"][c]["a_x0"],
+                                                "model_b_x0": plant["channels"][c]["b_x0"]}
         channels.append({
             "name": ch.name, "order": ch.order, "output": ch.output, "input": ch.input,
             "Kc": _matrix(des.Kc), "Lo": _matrix(des.Lo), "Qc": _matrix(des.Qc), "Qo": _matrix(des.Qo),
@@ -116,9 +127,9 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
             "controller_poles": _poles(des.controller_poles), "observer_poles": _poles(des.observer_poles),
             "observer_Ad": _matrix(des.Ad), "observer_Bd": _matrix(des.Bd),
             "surrogate_gain": des.surrogate_gain, "b": ch.b, "b_min": ch.b_min, "u_limit": list(ch.u_range),
+            **model_gains,
         })
     fls = []
-    ctrl = scenario.controller
     for ch, fa, fb in zip(config.channels, ctrl.fls_a, ctrl.fls_b):
         for approx in (a for a in (fa, fb) if a is not None):
             f = approx.fls
@@ -133,7 +144,7 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
                 "theta0": approx.cfg.theta0, "theta_range": list(approx.cfg.theta_range),
             })
     return {"source": config.source, "ts": config.ts, "duration": config.duration,
-            "plant": scenario.plant.describe(), "channels": channels, "fls": fls}
+            "plant": plant, "channels": channels, "fls": fls}
 
 
 def _matrix(a: np.ndarray) -> list:

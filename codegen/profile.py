@@ -4,8 +4,8 @@ The planner sizes a signal that has no declared range (no projection box,
 no control limit) by the largest |value| the float reference takes in the
 config's own scenario (full duration, its seed), times a headroom. That run
 is the slow part of code generation, so its result is cached on disk under
-a key of everything it depends on: the config's contents and it3gen's own
-source. ``IT3GEN_CACHE_DIR`` sets the cache directory (default
+a key of everything it depends on: the config's contents, a Python plant
+file's contents and it3gen's own source. ``IT3GEN_CACHE_DIR`` sets the cache directory (default
 ``~/.cache/it3gen``); a cache that cannot be read or written is skipped.
 """
 
@@ -84,7 +84,9 @@ def _source_fingerprint() -> str:
 
 
 def _cache_path(scenario) -> Path:
-    key = json.dumps({"config": scenario.config.raw, "steps": scenario.n_steps, "fls": scenario.fls_kind,
+    plant = scenario.config.plant
+    key = json.dumps({"config": scenario.config.raw, "plant_file": plant.fingerprint if plant else "",
+                      "steps": scenario.n_steps, "fls": scenario.fls_kind,
                       "seed": scenario.seed, "frozen": scenario.controller.freeze_adaptation,
                       "code": _source_fingerprint()}, sort_keys=True, default=str)
     return cache_dir() / "profiles" / f"{hashlib.sha256(key.encode()).hexdigest()}.json"

@@ -23,7 +23,7 @@ from .controller import Controller
 from .design import ChannelDesign, design
 from .errors import ConfigError, SimulationDiverged
 from .fileio import atomic_write
-from .plants import Plant, make_plant
+from .plants import Plant
 from .progress import Progress
 from .reference import make_reference
 from .validate import integer
@@ -41,7 +41,6 @@ class Scenario:
     references: list[np.ndarray]    # per channel, (n_steps + 1, n + 1)
     n_steps: int
     input_index: list[int]          # plant input driven by each channel
-    output_index: list[int]         # plant output tracked by each channel
     fls_kind: str | None
     seed: int
 
@@ -56,21 +55,12 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
     duration = config.duration if duration is None else duration
     n_steps = max(1, int(round(duration / config.ts)))
     pc = config.plant
+    if pc is None:
+        raise ConfigError("plant", "this command simulates the plant: the config has no [plant]")
     disturbance = pc.disturbance if seed is None else replace(pc.disturbance, seed=integer(seed, "--seed", 0))
-    plant = make_plant(pc.model, pc.params, pc.initial_state, config.ts, pc.substeps, disturbance)
-    input_index, output_index = [], []
-    for ch in config.channels:
-        if ch.output not in plant.output_names:
-            raise ConfigError(f"{ch.key}.output", f"plant {pc.model!r} has outputs {', '.join(plant.output_names)}")
-        if ch.input not in plant.input_names:
-            raise ConfigError(f"{ch.key}.input", f"plant {pc.model!r} has inputs {', '.join(plant.input_names)}")
-        if plant.input_names.index(ch.input) in input_index:
-            raise ConfigError(f"{ch.key}.input", f"input {ch.input!r} is driven by two channels")
-        degree = plant.relative_degree[ch.output]
-        if ch.order != degree:
-            raise ConfigError(f"{ch.key}.order", f"output {ch.output!r} has relative degree {degree}, got {ch.order}")
-        input_index.append(plant.input_names.index(ch.input))
-        output_index.append(plant.output_names.index(ch.output))
+    plant = Plant(pc.model, pc.dynamics, list(pc.channels), pc.params, pc.initial_state, config.ts, pc.substeps,
+                  disturbance)
+    input_index = [plant.input_names.index(ch.input) for ch in config.channels]
     references = []
     design_steps = max(1, int(round(config.duration / config.ts)))   # the chaotic path's scale (reference.py)
     for ch in config.channels:
@@ -80,7 +70,7 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
             raise err.with_prefix(f"{ch.key}.reference") from None
     controller = Controller(config, designs, fls_kind, freeze_adaptation)
     return Scenario(config, designs, plant, controller, references, n_steps, input_index,
-                    output_index, fls_kind, plant.seed)
+                    fls_kind, plant.seed)
 
 
 @dataclass
@@ -145,8 +135,7 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
     start = time.perf_counter()
     k = 0
     for k in range(n):
-        y_all = plant.outputs(x)
-        y = y_all[sc.output_index]
+        y = plant.outputs(x, t[k])                 # the channels' outputs, in channel order
         refs = [ref[k] for ref in sc.references]
         true_states = [plant.channel_state(x, ch.output, t[k]) for ch in channels]
         s_override = None

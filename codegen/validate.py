@@ -134,6 +134,10 @@ class Table:
     def has(self, name: str) -> bool:
         return name in self.data
 
+    def names(self) -> list[str]:
+        """Every key of the table, in the file's order."""
+        return list(self.data)
+
     def get(self, name: str, read: Reader, default: Any = _REQUIRED) -> Any:
         self._used[name] = None
         if name not in self.data:

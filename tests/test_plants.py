@@ -164,11 +164,13 @@ def test_manipulator_conserves_energy_and_b_per_60():
 def test_api_and_defaults():
     expected_x0 = {"stepper_robot": [0, 0], "flexible_joint": [0, 0, 0, 0],
                    "two_link_manipulator": [0.5, 0, -0.5, 0], "inverted_pendulums": [0.2, 0, -0.2, 0]}
-    for name, cls in PLANT_MODELS.items():
+    for name, builtin in PLANT_MODELS.items():
         pl = plant(name)
-        assert isinstance(pl, Plant) and isinstance(pl, cls) and pl.name == name
+        assert isinstance(pl, Plant) and pl.name == name
         np.testing.assert_array_equal(pl.x0, expected_x0[name])
-        assert pl.params == {key: p.default for key, p in cls.param_schema.items()} and pl.ts == TS
+        assert pl.params == {key: p.default for key, p in builtin.param_schema.items()} and pl.ts == TS
+        assert [(ch.output, ch.input) for ch in pl.channels] == list(builtin.pairs)
+        assert pl.unobserved_states == []
         assert set(pl.relative_degree) == set(pl.output_names)
         assert len(pl.input_names) == len(pl.output_names)
         desc = pl.describe()
