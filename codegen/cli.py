@@ -43,6 +43,11 @@ def _codegen_options(args, **overrides) -> CodegenOptions:
     return CodegenOptions(**{**fields, **overrides})
 
 
+def _load(args):
+    """The config of ``args.config`` with the ``--set`` overrides."""
+    return pipeline.load(args.config, args.set or [])
+
+
 # ---------------------------------------------------------------- design and simulation
 
 
@@ -72,7 +77,7 @@ def _print_design(d: dict) -> None:
 
 
 def cmd_check(args) -> int:
-    description = pipeline.describe(pipeline.load(args.config), args.fls)
+    description = pipeline.describe(_load(args), args.fls)
     if args.json:
         json.dump(description, sys.stdout, indent=2)
         print()
@@ -93,7 +98,7 @@ def _print_metrics(m: dict) -> None:
 
 def cmd_simulate(args) -> int:
     from .simulate import metrics
-    config = pipeline.load(args.config)
+    config = _load(args)
     options = SimulateOptions(args.fls, args.duration, args.seed, args.freeze_adaptation, args.literal_law,
                               progress=not args.quiet)
     out = Path(args.out)
@@ -106,7 +111,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_table1(args) -> int:
-    config = pipeline.load(args.config)
+    config = _load(args)
     text, results = pipeline.table1(config, args.duration, args.seed, not args.quiet)
     for kind, m in results.items():
         if "diverged" in m:
@@ -134,7 +139,7 @@ def _print_report(report: list[dict]) -> None:
 
 def cmd_generate(args) -> int:
     options = _codegen_options(args)
-    generated = pipeline.generate(pipeline.load(args.config), Path(args.out), options)
+    generated = pipeline.generate(_load(args), Path(args.out), options)
     plan, layout = generated.plan, generated.layout
     for ch in plan.channels:
         for f in ch.fls:
@@ -148,7 +153,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    config = pipeline.load(args.config)
+    config = _load(args)
     out = Path(args.out)
     summary = pipeline.verify(config, out, _codegen_options(args), args.duration)
     tol = summary["tolerances"]
@@ -174,7 +179,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_build(args) -> int:
-    image = pipeline.build(pipeline.load(args.config), Path(args.out), args.target, _codegen_options(args),
+    image = pipeline.build(_load(args), Path(args.out), args.target, _codegen_options(args),
                            bench=args.bench)
     print(f"built {image['elf']} for {args.target} ({image['numeric']}, {image['fls_eval']} FLS"
           f"{', bench image' if args.bench else ''}"
@@ -193,7 +198,7 @@ def cmd_flash(args) -> int:
 
 
 def cmd_hil(args) -> int:
-    config = pipeline.load(args.config)
+    config = _load(args)
     options = HilOptions(args.target, args.port, args.duration, args.realtime, args.watchdog, args.timeout)
     out = Path(args.out)
     done = pipeline.hil(config, out, options, _codegen_options(args))
@@ -210,7 +215,7 @@ def cmd_hil(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    config = pipeline.load(args.config)
+    config = _load(args)
     out = Path(args.out)
 
     def progress(name: str, entry: dict) -> None:
@@ -273,18 +278,24 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _add_config(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="the design file (TOML)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set plant.params.J=0.02 (TOML value; repeatable)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="it3gen", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("check", help="print the derived design (gains, Pc, Po, FLS)")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--json", action="store_true", help="print the design as JSON")
     p.add_argument("--fls", choices=FLS_KINDS, help="override the kind of every FLS")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("simulate", help="closed-loop float simulation with metrics and plots")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--fls", choices=FLS_KINDS, help="override the kind of every FLS")
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
     p.add_argument("--seed", type=int, help="disturbance seed")
@@ -298,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("table1", help="type-1/2/3 comparison in the layout of the paper's Table 1")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
     p.add_argument("--seed", type=int)
     p.add_argument("--out", help="also write table1.md and table1.json here")
@@ -306,21 +317,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_table1)
 
     p = sub.add_parser("generate", help="generate the C step function")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--out", required=True, help="output directory (replaced atomically)")
     p.add_argument("--report", action="store_true", help="print the numeric plan")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_generate)
 
     p = sub.add_parser("verify", help="compile the C on the host and compare it with the float reference")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--duration", type=_positive_float, help="simulated time T of the comparison")
     p.add_argument("--out", default="out/verify", help="output directory (default out/verify)")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("build", help="generate and build the firmware for a target")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p", "host"))
     p.add_argument("--out", required=True, help="output directory (gen/, build/, build.json)")
     p.add_argument("--bench", action="store_true", help="build the bench image instead of the protocol image")
@@ -335,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_flash)
 
     p = sub.add_parser("hil", help="hardware-in-the-loop run: the board controls, the host simulates the plant")
-    p.add_argument("config")
+    _add_config(p)
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", help="pyserial URL of a board already flashed (e.g. /dev/ttyUSB0)")
     where.add_argument("--target", choices=tuple(pipeline.HIL_TARGETS), help="start this emulator with a fresh build")
@@ -350,7 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_hil)
 
     p = sub.add_parser("bench", help="step cost on the emulated MCU (fixed, float, dense)")
-    p.add_argument("config")
+    _add_config(p)
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p"))
     p.add_argument("--out", default="out/bench", help="output directory (default out/bench)")
     _add_codegen_options(p)

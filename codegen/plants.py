@@ -249,7 +249,7 @@ class Plant:
             "output_names": list(self.output_names),
             "relative_degree": dict(self.relative_degree),
             "channels": [{"output": ch.output, "input": ch.input, "order": ch.order,
-                          "a_x0": x0_ab[ch.output][0], "b_x0": x0_ab[ch.output][1]} for ch in self.channels],
+                          "a_x0": x0_ab[ch.output][0] + 0.0, "b_x0": x0_ab[ch.output][1] + 0.0} for ch in self.channels],
             "unobserved_states": list(self.unobserved_states),
             "initial_state": self.x0.tolist(),
             "ts": self.ts,
