@@ -474,11 +474,11 @@ def model_gains_at_x0(plant: PlantConfig) -> list[tuple[float, float]]:
 def _check_gain_signs(plant: PlantConfig, channels: list[ChannelConfig]) -> None:
     """A known b, or the box of fls_b, has the sign of the model's b(x0)."""
     for ch, (_, b_x0) in zip(channels, model_gains_at_x0(plant)):
-        given = ch.b if ch.b is not None else ch.fls_b.theta0
-        if b_x0 != 0.0 and (given > 0) != (b_x0 > 0):
-            key = f"{ch.key}.b" if ch.b is not None else f"{ch.fls_b.key}.theta_range"
+        if b_x0 != 0.0 and ch.b_sign != (1 if b_x0 > 0 else -1):
+            key, given = ((f"{ch.key}.b", f"b = {ch.b:g}") if ch.b is not None else
+                          (f"{ch.fls_b.key}.theta_range", f"the box of fls_b is {list(ch.fls_b.theta_range)}"))
             raise ConfigError(key, f"the sign of b is wrong: the model's b(x0) = {b_x0:.6g} for output "
-                                   f"{ch.output!r} and input {ch.input!r}, the config's is {given:.6g}")
+                                   f"{ch.output!r} and input {ch.input!r}, {given}")
 
 
 def apply_overrides(data: dict, overrides: list[str]) -> dict:

@@ -56,7 +56,8 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
     n_steps = max(1, int(round(duration / config.ts)))
     pc = config.plant
     if pc is None:
-        raise ConfigError("plant", "this command simulates the plant: the config has no [plant]")
+        raise ConfigError("plant", "a closed loop needs a plant model and the config has no [plant] table "
+                                   "(equations, a Python file or a built-in model: README, \"Your own plant\")")
     disturbance = pc.disturbance if seed is None else replace(pc.disturbance, seed=integer(seed, "--seed", 0))
     plant = Plant(pc.model, pc.dynamics, list(pc.channels), pc.params, pc.initial_state, config.ts, pc.substeps,
                   disturbance)
