@@ -20,7 +20,7 @@ from hil.harness import BoardError
 from . import pipeline
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file
-from .fileio import atomic_write
+from .fileio import atomic_write, json_text, write_json
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 
 EXIT_FAILED = 1
@@ -68,8 +68,7 @@ def _print_design(d: dict) -> None:
 def cmd_check(args) -> int:
     description = pipeline.describe(pipeline.load(args.config), args.fls)
     if args.json:
-        json.dump(description, sys.stdout, indent=2)
-        print()
+        print(json_text(description))
     else:
         _print_design(description)
     return 0
@@ -111,7 +110,7 @@ def cmd_table1(args) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.md", lambda f: f.write(text + "\n"))
-        atomic_write(out / "table1.json", lambda f: json.dump(results, f, indent=2))
+        write_json(out / "table1.json", results)
     return 0
 
 

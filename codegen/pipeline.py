@@ -31,7 +31,7 @@ import numpy as np
 from .config import Config, load_config
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
-from .fileio import atomic_write, write_directory
+from .fileio import write_directory, write_json
 from .ir import Plan
 from .lower import DEFAULT_HEADROOM, build_plan
 from .render import check_prefix, render
@@ -274,7 +274,7 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
              "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes, "stack_reserve": size["stack_bytes"],
              "numeric": layout["numeric"], "fls_eval": layout["fls_eval"], "prefix": layout["prefix"],
              "bench": bench, "small_code": small_code}
-    atomic_write(out / "build.json", lambda f: json.dump(image, f, indent=2))
+    write_json(out / "build.json", image)
     check_fit(spec, size)
     return {**image, "layout": layout}
 
@@ -372,7 +372,7 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
         "step_cycles_median": cycles[len(cycles) // 2], "step_cycles_max": cycles[-1],
         "metrics": metrics(result), "reference_metrics": metrics(reference),
     }
-    atomic_write(out / "hil.json", lambda f: json.dump(summary, f, indent=2))
+    write_json(out / "hil.json", summary)
     return HilRun(result, summary, reference)
 
 
@@ -426,5 +426,5 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
                                if main.get("cycles_per_step_median") else None),
                "variants": results}
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "bench.json", lambda f: json.dump(summary, f, indent=2))
+    write_json(out / "bench.json", summary)
     return summary

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .fileio import atomic_write
+from .fileio import write_json
 
 
 class Profile:
@@ -103,6 +103,6 @@ def _read(path: Path) -> dict[str, float] | None:
 def _write(path: Path, values: dict[str, float]) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, lambda f: json.dump(values, f))
+        write_json(path, values, indent=None)
     except OSError:
         pass

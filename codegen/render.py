@@ -13,7 +13,6 @@ environment is strict: an undefined name is an error.
 from __future__ import annotations
 
 import functools
-import json
 import re
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import jinja2
 
 from . import c_runtime, emit, resources
 from .errors import ConfigError
+from .fileio import json_text
 from .image import ImageLayout, image_layout
 from .ir import Plan
 from .qformat import q_literal
@@ -117,6 +117,6 @@ def render(plan: Plan) -> dict[str, str]:
     image = image_layout(plan)
     ctx = context(plan, image)
     files = {out.format(prefix=plan.prefix): env.get_template(tpl).render(**ctx) for tpl, out in TEMPLATES.items()}
-    files["layout.json"] = json.dumps(layout(plan, image, ctx["state_fields"]), indent=2) + "\n"
-    files["plan.json"] = json.dumps({"headroom": plan.headroom, "signals": plan.report()}, indent=2) + "\n"
+    files["layout.json"] = json_text(layout(plan, image, ctx["state_fields"])) + "\n"
+    files["plan.json"] = json_text({"headroom": plan.headroom, "signals": plan.report()}) + "\n"
     return files

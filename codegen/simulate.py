@@ -10,7 +10,6 @@ signal and keeps its partial trace.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -22,7 +21,7 @@ from .config import Config
 from .controller import Controller
 from .design import ChannelDesign, design
 from .errors import ConfigError, SimulationDiverged
-from .fileio import atomic_write
+from .fileio import atomic_write, write_json
 from .plants import Plant, make_plant
 from .progress import Progress
 from .reference import make_reference
@@ -278,8 +277,7 @@ def write_outputs(result: SimResult, out_dir: Path, plots: bool = True) -> list[
         writer.writerows([f"{v:.9g}" for v in row] for row in rows)
 
     written.append(atomic_write(out_dir / "trace.csv", write_trace))
-    written.append(atomic_write(out_dir / "metrics.json",
-                                lambda f: json.dump(metrics(result), f, indent=2)))
+    written.append(write_json(out_dir / "metrics.json", metrics(result)))
     if plots:
         from .plots import plot_run
         written += plot_run(result, out_dir)

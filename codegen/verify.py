@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
-import json
 import math
 import subprocess
 import tempfile
@@ -26,7 +25,7 @@ import numpy as np
 from . import interface
 from .contract import ExternalChannelState, ExternalDiagnostics
 from .errors import RunFailed
-from .fileio import atomic_write
+from .fileio import write_json
 from .progress import Progress
 from .qformat import q_wide
 
@@ -337,7 +336,7 @@ def verify(scenario, gen_dir: Path, out_dir: Path, layout: dict, progress: bool 
     summary["passed"] = bool(summary["u_max_err_rel"] <= tol["u_max_err_rel"]
                              and summary["closed_loop_rms_rel_diff"] <= tol["closed_loop_rms_rel_diff"]
                              and summary["overflow_count"] <= tol["overflow_count"])
-    atomic_write(out_dir / "verify.json", lambda f: json.dump(summary, f, indent=2))
+    write_json(out_dir / "verify.json", summary)
     _plot(ol, cl, ref_res, scenario, out_dir, numeric)
     return summary
 
