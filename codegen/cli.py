@@ -84,6 +84,30 @@ def _print_metrics(m: dict) -> None:
               f"| {m['sqrt_sum_u2'][i]:.5g} |")
 
 
+def _print_diagnostics(m: dict) -> None:
+    """The tuning traps of every channel (simulate.tuning_diagnostics), as a table."""
+    columns = [("u saturated", "u_saturated"), ("θa at box", "theta_a_at_box"), ("θb at box", "theta_b_at_box"),
+               ("b̂ at b_min", "b_hat_at_b_min"), ("Ĵa at J_max", "Ja_at_J_max"), ("Ĵb at J_max", "Jb_at_J_max"),
+               ("δ̂ at delta_max", "delta_at_delta_max")]
+    print("tuning: share of the periods each bound holds ('-': none to hit)")
+    print("| output | " + " | ".join(label for label, _ in columns) + " | u limit-to-limit switches/s |")
+    print("|---|" + "---|" * (len(columns) + 1))
+    for name, d in zip(m["outputs"], m["diagnostics"]):
+        cells = ["-" if d[key] is None else f"{100 * d[key]:.1f}%" for _, key in columns]
+        print(f"| {name} | " + " | ".join(cells) + f" | {d['u_limit_switches_per_s']:.3g} |")
+
+
+def _warn(lines: list[str], prefix: str = "") -> None:
+    for line in lines:
+        print(f"it3gen: warning: {prefix}{line}", file=sys.stderr)
+
+
+def _lost(m: dict) -> str | None:
+    """One line naming every lost channel of a run's metrics, with its figures; None if none is lost."""
+    lost = [entry["message"] for entry in m["lost"] if entry]
+    return "; ".join(lost) if lost else None
+
+
 def cmd_simulate(args) -> int:
     from .simulate import metrics
     config = pipeline.load(args.config)
@@ -91,10 +115,16 @@ def cmd_simulate(args) -> int:
                               progress=not args.quiet)
     out = Path(args.out)
     result = pipeline.simulate(config, out, options, plots=not args.no_plots)
-    _print_metrics(metrics(result))
-    print(f"wrote {out}/metrics.json, trace.csv" + ("" if args.no_plots else ", tracking.png, errors.png, control.png"))
+    m = metrics(result)
+    _print_metrics(m)
+    _print_diagnostics(m)
+    print(f"wrote {out}/: {', '.join(path.name for path in result.files)}")
+    _warn(m["warnings"])
     if result.diverged:
         return _fail(f"{config.source}: {result.diverged}; partial trace kept in {out}/trace.csv")
+    lost = _lost(m)
+    if lost:
+        return _fail(f"{config.source}: {lost}; trace and metrics kept in {out}/")
     return 0
 
 
@@ -102,9 +132,12 @@ def cmd_table1(args) -> int:
     config = pipeline.load(args.config)
     text, results = pipeline.table1(config, args.duration, args.seed, not args.quiet)
     for kind, m in results.items():
+        _warn(m["warnings"], f"{kind}: ")
         if "diverged" in m:
             print(f"it3gen: warning: {kind}: simulation diverged at t = {m['diverged']['time']:.4f} s: "
                   f"{m['diverged']['signal']}", file=sys.stderr)
+        elif _lost(m):
+            print(f"it3gen: warning: {kind}: {_lost(m)}", file=sys.stderr)
     print(text)
     if args.out:
         out = Path(args.out)
@@ -197,8 +230,12 @@ def cmd_hil(args) -> int:
           f"{s['closed_loop_rms_rel_diff']:.3g}"
           + (f", {s['deadline_misses']} deadline misses" if args.realtime else ""))
     print(f"wrote {out}/hil.json, trace.csv, serial.log and plots")
+    _warn(s["metrics"]["warnings"])
     if done.result.diverged:
         return _fail(str(done.result.diverged))
+    lost = _lost(s["metrics"])
+    if lost:
+        return _fail(f"the board's run is lost: {lost}; trace and hil.json kept in {out}/")
     return 0
 
 

@@ -155,7 +155,8 @@ def simulate(config: Config, out: Path | None = None, options: SimulateOptions =
              plots: bool = True) -> SimResult:
     """A float closed loop against the plant; metrics.json, trace.csv and the plots in ``out``.
 
-    A diverging run returns with ``result.diverged`` set and its partial trace written.
+    A diverging run returns with ``result.diverged`` set and its partial trace written; a lost one
+    (``metrics(result)["lost"]``, :func:`codegen.simulate.lost_channels`) with its whole trace.
     """
     scenario = build_scenario(config, options.fls, options.duration, options.seed, options.freeze_adaptation)
     result = run(scenario, progress=options.progress, literal_law=options.literal_law)
@@ -188,6 +189,11 @@ def table1(config: Config, duration: float | None = None, seed: int | None = Non
     if diverged:
         lines.append("")
         lines.append(f"diverged: {', '.join(diverged)} (figures cover the run up to divergence)")
+    lost = [f"{k} ({', '.join(name for name, entry in zip(names, results[k]['lost']) if entry)})"
+            for k in FLS_KINDS if k not in diverged and any(results[k]["lost"])]
+    if lost:
+        lines.append("")
+        lines.append(f"lost: {', '.join(lost)} (tail error above the reference or growing, docs/design.md)")
     return "\n".join(lines), results
 
 

@@ -12,6 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,6 +75,29 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run ``it3gen`` as a user would (a fresh interpreter)."""
     return subprocess.run([sys.executable, "-m", "codegen", *args], capture_output=True, text=True,
                           cwd=cwd or ROOT, timeout=600)
+
+
+class HiddenState:
+    """The float reference seen as a board sees it (``reports_estimates`` False): no ê, θ or bounds,
+    diagnostics NaN."""
+
+    def __init__(self, controller):
+        from codegen.contract import ExternalChannelState, ExternalDiagnostics
+        self.inner = controller
+        self.freeze_adaptation = False
+        self.reports_estimates = False
+        self._external = ExternalChannelState, ExternalDiagnostics
+
+    def initial_state(self):
+        self._state = self.inner.initial_state()
+        return self._hide()
+
+    def _hide(self):
+        return [self._external[0](np.full(st.ehat.shape, np.nan), st.u) for st in self._state]
+
+    def step(self, state, y, refs, s_override=None):
+        u, self._state, _ = self.inner.step(self._state, y, refs)
+        return u, self._hide(), [self._external[1]() for _ in u]
 
 
 EMULATORS = ("qemu-system-arm", "qemu-system-avr", "simavr")

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from codegen.config import load_config
-from codegen.contract import ExternalChannelState, ExternalDiagnostics
 from codegen.fileio import json_text, write_json
 from codegen.simulate import build_scenario, run, write_outputs
+
+from conftest import HiddenState
 
 
 def strict_load(text: str):
@@ -41,26 +42,6 @@ def test_metrics_of_a_diverged_run_is_strict_json(write_config, tmp_path):
     write_outputs(result, tmp_path, plots=False)
     m = strict_load((tmp_path / "metrics.json").read_text())
     assert m["diverged"]["signal"] == "u[x]" and m["steps"] == result.steps
-
-
-class HiddenState:
-    """The float reference seen as a board sees it: no ê, no diagnostics (NaN)."""
-
-    def __init__(self, controller):
-        self.inner = controller
-        self.freeze_adaptation = False
-        self.reports_estimates = False
-
-    def initial_state(self):
-        self._state = self.inner.initial_state()
-        return self._hide()
-
-    def _hide(self):
-        return [ExternalChannelState(np.full(st.ehat.shape, np.nan), st.u) for st in self._state]
-
-    def step(self, state, y, refs, s_override=None):
-        u, self._state, _ = self.inner.step(self._state, y, refs)
-        return u, self._hide(), [ExternalDiagnostics() for _ in u]
 
 
 def test_metrics_of_a_run_without_estimates_is_strict_json(write_config, tmp_path):

@@ -31,6 +31,9 @@ def test_example_converges_and_writes_artefacts(name, tmp_path):
     # convergence: tail RMS of the tracking error <= 5% of max(RMS of r, 1)
     for tail, rms_r in zip(m["rms_e_tail"], m["rms_r"]):
         assert tail <= 0.05 * max(rms_r, 1.0)
+    # not lost, and no tuning trap (simulate.lost_channels, tuning_warnings)
+    assert m["lost"] == [None] * len(cfg.channels)
+    assert m["warnings"] == [] and "warning" not in proc.stderr
     with open(tmp_path / "trace.csv") as f:
         rows = list(csv.reader(f))
     assert rows[0][0] == "t" and len(rows) - 1 == round(cfg.duration / cfg.ts)
