@@ -1,4 +1,10 @@
-"""PNG plots of a closed-loop run, in the manner of the paper's Figs. 5-11."""
+"""PNG plots of a closed-loop run, in the manner of the paper's Figs. 5-11.
+
+Each plot is built by a ``*_figure`` function (the figure, not saved, so a
+test can measure it) and written by :func:`plot_run`. Every figure uses
+matplotlib's constrained layout, which keeps axis labels and titles inside
+the canvas.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from .fileio import atomic_write  # noqa: E402
 
@@ -19,16 +26,38 @@ def save_png(fig, path: Path) -> Path:
     return path
 
 
-def plot_run(result, out_dir: Path) -> list[Path]:
-    """tracking.png, errors.png and control.png for every channel."""
-    names = result.channel_names
-    n = result.steps
-    t = result.t[:n]
-    count = len(names)
-    title = f"{Path(result.scenario.config.source).stem} ({result.scenario.fls_kind or 'config'} FLS)"
-    paths = []
+def _title(result) -> str:
+    return f"{Path(result.scenario.config.source).stem} ({result.scenario.fls_kind or 'config'} FLS)"
 
-    fig, axes = plt.subplots(count, 1, figsize=(8, 2.8 * count), squeeze=False, sharex=True)
+
+def _axes(rows: int, cols: int, width: float, row_height: float):
+    return plt.subplots(rows, cols, figsize=(width, row_height * rows + 0.6), squeeze=False, sharex=True,
+                        layout="constrained")
+
+
+def _limit(ax, value: float, label: str, near: bool, **style) -> None:
+    """A bound as a dotted line when the data comes near it, else only named in the legend
+    (a line far off would squash the data)."""
+    if near:
+        ax.axhline(value, ls=":", lw=0.8, label=label, **style)
+    else:
+        ax.plot([], [], " ", label=f"{label} (off the plot)")
+
+
+def _reaches(data, bound: float) -> bool:
+    """The data gets at least half way from 0 to ``bound`` (either sign)."""
+    data = np.asarray(data)
+    data = data[np.isfinite(data)]
+    if data.size == 0:
+        return False
+    return bool(data.max() >= bound / 2) if bound > 0 else bool(data.min() <= bound / 2)
+
+
+def tracking_figure(result):
+    """Reference, output and estimate x̂₁ of every channel (Figs. 5, 7, 9, 11)."""
+    names, n = result.channel_names, result.steps
+    t = result.t[:n]
+    fig, axes = _axes(len(names), 1, 8, 2.8)
     for c, ax in enumerate(axes[:, 0]):
         ax.plot(t, result.r[:n, c], "k--", lw=1.2, label="reference r")
         ax.plot(t, result.y[:n, c], "b", lw=1.0, label="output y")
@@ -36,12 +65,17 @@ def plot_run(result, out_dir: Path) -> list[Path]:
         ax.set_ylabel(names[c])
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    axes[0, 0].set_title(f"Tracking: {title}")
+    axes[0, 0].set_title(f"Tracking: {_title(result)}")
     axes[-1, 0].set_xlabel("t [s]")
-    paths.append(save_png(fig, out_dir / "tracking.png"))
+    return fig
 
-    fig, axes = plt.subplots(count, 2, figsize=(11, 2.8 * count), squeeze=False, sharex=True)
-    for c in range(count):
+
+def errors_figure(result):
+    """Tracking error and state estimation errors of every channel."""
+    names, n = result.channel_names, result.steps
+    t = result.t[:n]
+    fig, axes = _axes(len(names), 2, 11, 2.8)
+    for c in range(len(names)):
         axes[c, 0].plot(t, result.y[:n, c] - result.r[:n, c], "b", lw=1.0)
         axes[c, 0].set_ylabel(f"e₁ [{names[c]}]")
         for j in range(result.x[c].shape[1]):
@@ -55,16 +89,102 @@ def plot_run(result, out_dir: Path) -> list[Path]:
     axes[0, 1].set_title("State estimation errors")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    paths.append(save_png(fig, out_dir / "errors.png"))
+    return fig
 
-    fig, axes = plt.subplots(count, 1, figsize=(8, 2.6 * count), squeeze=False, sharex=True)
-    for c, ax in enumerate(axes[:, 0]):
-        ax.plot(t, result.u[:n, c], "b", lw=0.9, label="u")
+
+def control_figure(result):
+    """Control u (labelled with the plant input it drives) and compensator u_s of every channel."""
+    channels, n = result.scenario.config.channels, result.steps
+    t = result.t[:n]
+    fig, axes = _axes(len(channels), 1, 8, 2.6)
+    for c, (ch, ax) in enumerate(zip(channels, axes[:, 0])):
+        ax.plot(t, result.u[:n, c], "b", lw=0.9, label=f"u of channel {ch.name}")
         ax.plot(t, result.u_s[:n, c], "g", lw=0.8, alpha=0.8, label="compensator u_s")
-        ax.set_ylabel(names[c])
+        for limit in ch.u_range:
+            if limit != 0:
+                _limit(ax, limit, f"u_limit {limit:g}", _reaches(result.u[:n, c], limit), color="r")
+        ax.set_ylabel(f"u [{ch.input}]")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    axes[0, 0].set_title(f"Control: {title}")
+    axes[0, 0].set_title(f"Control: {_title(result)}")
     axes[-1, 0].set_xlabel("t [s]")
-    paths.append(save_png(fig, out_dir / "control.png"))
-    return paths
+    return fig
+
+
+def adaptation_figure(result):
+    """The adaptive bounds Ĵa, Ĵb, δ̂ of (38) and max |θa|, max |θb| of (36), with their limits."""
+    channels, n = result.scenario.config.channels, result.steps
+    t = result.t[:n]
+    fig, axes = _axes(len(channels), 2, 11, 2.8)
+    for c, ch in enumerate(channels):
+        ad = ch.adaptation
+        left, right = axes[c]
+        left.plot(t, result.Ja[:n, c], lw=1.0, label="Ĵa")
+        if ch.fls_b is not None or ad.gamma_Jb > 0 or ad.Jb0 > 0:
+            left.plot(t, result.Jb[:n, c], lw=1.0, label="Ĵb")
+        left.plot(t, result.delta[:n, c], lw=1.0, label="δ̂")
+        if ad.bound == "projection":
+            bounds = np.concatenate([result.Ja[:n, c], result.Jb[:n, c], result.delta[:n, c]])
+            _limit(left, ad.J_max, f"J_max = {ad.J_max:g}", _reaches(bounds, ad.J_max), color="r")
+            if ad.delta_max != ad.J_max:
+                _limit(left, ad.delta_max, f"delta_max = {ad.delta_max:g}", _reaches(bounds, ad.delta_max),
+                       color="m")
+        left.set_ylabel(f"bounds [{ch.name}]")
+        right.plot(t, result.theta_a_max_abs[:n, c], "b", lw=1.0, label="max |θa|")
+        if ch.fls_b is not None:
+            right.plot(t, result.theta_b_max_abs[:n, c], "g", lw=1.0, label="max |θb|")
+        if ad.bound == "projection":
+            box = max(map(abs, ch.fls_a.theta_range))
+            _limit(right, box, f"θa box {box:g}", _reaches(result.theta_a_max_abs[:n, c], box), color="b")
+            if ch.fls_b is not None:
+                box = max(map(abs, ch.fls_b.theta_range))
+                _limit(right, box, f"θb box {box:g}", _reaches(result.theta_b_max_abs[:n, c], box), color="g")
+        right.set_ylabel(f"consequents [{ch.name}]")
+        for ax in (left, right):
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=7)
+    axes[0, 0].set_title(f"Adaptive bounds (38): {_title(result)}")
+    axes[0, 1].set_title("Largest consequent (36)")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    return fig
+
+
+def approximation_figure(result):
+    """â against the plant's true a and b̂ against its true b (18), every channel."""
+    channels, n = result.scenario.config.channels, result.steps
+    t = result.t[:n]
+    fig, axes = _axes(len(channels), 2, 11, 2.8)
+    for c, ch in enumerate(channels):
+        left, right = axes[c]
+        left.plot(t, result.a_true[:n, c], "k", lw=1.0, label="a (plant)")
+        left.plot(t, result.a_hat[:n, c], "r--", lw=0.9, label="â")
+        left.set_ylabel(f"a [{ch.name}]")
+        right.plot(t, result.b_true[:n, c], "k", lw=1.0, label="b (plant)")
+        right.plot(t, result.b_hat[:n, c], "r--", lw=0.9, label="b̂" if ch.fls_b else "b (known)")
+        b_seen = np.abs(result.b_hat[:n, c])
+        _limit(right, ch.b_min, f"b_min = {ch.b_min:g}",
+               bool(np.isfinite(b_seen).any() and np.nanmin(b_seen) <= 2 * ch.b_min), color="m")
+        right.set_ylabel(f"b [{ch.name}]")
+        for ax in (left, right):
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=7)
+    axes[0, 0].set_title(f"Approximation of a: {_title(result)}")
+    axes[0, 1].set_title("Approximation of b")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    return fig
+
+
+def plot_builders(result) -> dict:
+    """File name -> figure builder of every plot of a run; adaptation and approximation only when
+    the controller shows its state (``result.reports_adaptation``)."""
+    builders = {"tracking.png": tracking_figure, "errors.png": errors_figure, "control.png": control_figure}
+    if result.reports_adaptation:
+        builders |= {"adaptation.png": adaptation_figure, "approximation.png": approximation_figure}
+    return builders
+
+
+def plot_run(result, out_dir: Path) -> list[Path]:
+    """Every plot of :func:`plot_builders` as a PNG in ``out_dir``."""
+    return [save_png(build(result), out_dir / name) for name, build in plot_builders(result).items()]

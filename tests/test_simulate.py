@@ -39,7 +39,7 @@ def test_example_converges_and_writes_artefacts(name, tmp_path):
     assert rows[0][0] == "t" and len(rows) - 1 == round(cfg.duration / cfg.ts)
     for ch in cfg.channels:
         assert f"y[{ch.name}]" in rows[0] and f"u[{ch.name}]" in rows[0]
-    for png in ("tracking.png", "errors.png", "control.png"):
+    for png in ("tracking.png", "errors.png", "control.png", "adaptation.png", "approximation.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
