@@ -179,6 +179,19 @@ def test_a_lost_run_exits_1_names_the_channel_and_keeps_trace_and_metrics(write_
         assert len(list(csv.reader(f))) - 1 == 2000          # the whole run
 
 
+def test_table1_warns_about_and_notes_every_lost_kind(write_config, tmp_path):
+    """table1's result is the comparison: a lost kind is warned about and noted, the table still printed."""
+    proc = run_cli("table1", str(write_config(replace={**FAST, **STUCK})), "--duration", "1", "--quiet",
+                   "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    results = json.loads((tmp_path / "table1.json").read_text())
+    for kind in ("type1", "type2", "type3"):
+        assert results[kind]["lost"][0]["reason"] == "above_reference"
+        assert f"it3gen: warning: {kind}: channel x is lost: tail RMS error" in proc.stderr
+        assert f"it3gen: warning: {kind}: channel[0]: u of channel x saturated" in proc.stderr
+    assert "lost: type1 (x), type2 (x), type3 (x)" in proc.stdout and "| sqrt(sum e_x^2) |" in proc.stdout
+
+
 def _with_error(result, error):
     """The run with y replaced by r + error (the criterion sees only y - r)."""
     y = result.r.copy()
