@@ -20,7 +20,7 @@ from hil.harness import BoardError
 from . import pipeline
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file
-from .fileio import atomic_write
+from .fileio import atomic_write, json_text, write_json
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 
 EXIT_FAILED = 1
@@ -79,8 +79,7 @@ def _print_design(d: dict) -> None:
 def cmd_check(args) -> int:
     description = pipeline.describe(_load(args), args.fls)
     if args.json:
-        json.dump(description, sys.stdout, indent=2)
-        print()
+        print(json_text(description))
     else:
         _print_design(description)
     return 0
@@ -96,6 +95,30 @@ def _print_metrics(m: dict) -> None:
               f"| {m['sqrt_sum_u2'][i]:.5g} |")
 
 
+def _print_diagnostics(m: dict) -> None:
+    """The tuning traps of every channel (simulate.tuning_diagnostics), as a table."""
+    columns = [("u saturated", "u_saturated"), ("θa at box", "theta_a_at_box"), ("θb at box", "theta_b_at_box"),
+               ("b̂ at b_min", "b_hat_at_b_min"), ("Ĵa at J_max", "Ja_at_J_max"), ("Ĵb at J_max", "Jb_at_J_max"),
+               ("δ̂ at delta_max", "delta_at_delta_max")]
+    print("tuning: share of the periods each bound holds ('-': none to hit)")
+    print("| output | " + " | ".join(label for label, _ in columns) + " | u limit-to-limit switches/s |")
+    print("|---|" + "---|" * (len(columns) + 1))
+    for name, d in zip(m["outputs"], m["diagnostics"]):
+        cells = ["-" if d[key] is None else f"{100 * d[key]:.1f}%" for _, key in columns]
+        print(f"| {name} | " + " | ".join(cells) + f" | {d['u_limit_switches_per_s']:.3g} |")
+
+
+def _warn(lines: list[str], prefix: str = "") -> None:
+    for line in lines:
+        print(f"it3gen: warning: {prefix}{line}", file=sys.stderr)
+
+
+def _lost(m: dict) -> str | None:
+    """One line naming every lost channel of a run's metrics, with its figures; None if none is lost."""
+    lost = [entry["message"] for entry in m["lost"] if entry]
+    return "; ".join(lost) if lost else None
+
+
 def cmd_simulate(args) -> int:
     from .simulate import metrics
     config = _load(args)
@@ -103,10 +126,16 @@ def cmd_simulate(args) -> int:
                               progress=not args.quiet)
     out = Path(args.out)
     result = pipeline.simulate(config, out, options, plots=not args.no_plots)
-    _print_metrics(metrics(result))
-    print(f"wrote {out}/metrics.json, trace.csv" + ("" if args.no_plots else ", tracking.png, errors.png, control.png"))
+    m = metrics(result)
+    _print_metrics(m)
+    _print_diagnostics(m)
+    print(f"wrote {out}/: {', '.join(path.name for path in result.files)}")
+    _warn(m["warnings"])
     if result.diverged:
         return _fail(f"{config.source}: {result.diverged}; partial trace kept in {out}/trace.csv")
+    lost = _lost(m)
+    if lost:
+        return _fail(f"{config.source}: {lost}; trace and metrics kept in {out}/")
     return 0
 
 
@@ -114,15 +143,18 @@ def cmd_table1(args) -> int:
     config = _load(args)
     text, results = pipeline.table1(config, args.duration, args.seed, not args.quiet)
     for kind, m in results.items():
+        _warn(m["warnings"], f"{kind}: ")
         if "diverged" in m:
             print(f"it3gen: warning: {kind}: simulation diverged at t = {m['diverged']['time']:.4f} s: "
                   f"{m['diverged']['signal']}", file=sys.stderr)
+        elif _lost(m):
+            print(f"it3gen: warning: {kind}: {_lost(m)}", file=sys.stderr)
     print(text)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.md", lambda f: f.write(text + "\n"))
-        atomic_write(out / "table1.json", lambda f: json.dump(results, f, indent=2))
+        write_json(out / "table1.json", results)
     return 0
 
 
@@ -209,8 +241,12 @@ def cmd_hil(args) -> int:
           f"{s['closed_loop_rms_rel_diff']:.3g}"
           + (f", {s['deadline_misses']} deadline misses" if args.realtime else ""))
     print(f"wrote {out}/hil.json, trace.csv, serial.log and plots")
+    _warn(s["metrics"]["warnings"])
     if done.result.diverged:
         return _fail(str(done.result.diverged))
+    lost = _lost(s["metrics"])
+    if lost:
+        return _fail(f"the board's run is lost: {lost}; trace and hil.json kept in {out}/")
     return 0
 
 

@@ -33,7 +33,7 @@ from .controller import Controller
 from .design import design
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
-from .fileio import atomic_write, write_directory
+from .fileio import write_directory, write_json
 from .ir import Plan
 from .lower import DEFAULT_HEADROOM, build_plan
 from .plants import Plant
@@ -166,7 +166,8 @@ def simulate(config: Config, out: Path | None = None, options: SimulateOptions =
              plots: bool = True) -> SimResult:
     """A float closed loop against the plant; metrics.json, trace.csv and the plots in ``out``.
 
-    A diverging run returns with ``result.diverged`` set and its partial trace written.
+    A diverging run returns with ``result.diverged`` set and its partial trace written; a lost one
+    (``metrics(result)["lost"]``, :func:`codegen.simulate.lost_channels`) with its whole trace.
     """
     scenario = build_scenario(config, options.fls, options.duration, options.seed, options.freeze_adaptation)
     result = run(scenario, progress=options.progress, literal_law=options.literal_law)
@@ -199,6 +200,11 @@ def table1(config: Config, duration: float | None = None, seed: int | None = Non
     if diverged:
         lines.append("")
         lines.append(f"diverged: {', '.join(diverged)} (figures cover the run up to divergence)")
+    lost = [f"{k} ({', '.join(name for name, entry in zip(names, results[k]['lost']) if entry)})"
+            for k in FLS_KINDS if k not in diverged and any(results[k]["lost"])]
+    if lost:
+        lines.append("")
+        lines.append(f"lost: {', '.join(lost)} (tail error above the reference or growing, docs/design.md)")
     return "\n".join(lines), results
 
 
@@ -285,7 +291,7 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
              "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes, "stack_reserve": size["stack_bytes"],
              "numeric": layout["numeric"], "fls_eval": layout["fls_eval"], "prefix": layout["prefix"],
              "bench": bench, "small_code": small_code}
-    atomic_write(out / "build.json", lambda f: json.dump(image, f, indent=2))
+    write_json(out / "build.json", image)
     check_fit(spec, size)
     return {**image, "layout": layout}
 
@@ -383,7 +389,7 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
         "step_cycles_median": cycles[len(cycles) // 2], "step_cycles_max": cycles[-1],
         "metrics": metrics(result), "reference_metrics": metrics(reference),
     }
-    atomic_write(out / "hil.json", lambda f: json.dump(summary, f, indent=2))
+    write_json(out / "hil.json", summary)
     return HilRun(result, summary, reference)
 
 
@@ -437,5 +443,5 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
                                if main.get("cycles_per_step_median") else None),
                "variants": results}
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "bench.json", lambda f: json.dump(summary, f, indent=2))
+    write_json(out / "bench.json", summary)
     return summary

@@ -31,12 +31,15 @@ def test_example_converges_and_writes_artefacts(name, tmp_path):
     # convergence: tail RMS of the tracking error <= 5% of max(RMS of r, 1)
     for tail, rms_r in zip(m["rms_e_tail"], m["rms_r"]):
         assert tail <= 0.05 * max(rms_r, 1.0)
+    # not lost, and no tuning trap (simulate.lost_channels, tuning_warnings)
+    assert m["lost"] == [None] * len(cfg.channels)
+    assert m["warnings"] == [] and "warning" not in proc.stderr
     with open(tmp_path / "trace.csv") as f:
         rows = list(csv.reader(f))
     assert rows[0][0] == "t" and len(rows) - 1 == round(cfg.duration / cfg.ts)
     for ch in cfg.channels:
         assert f"y[{ch.name}]" in rows[0] and f"u[{ch.name}]" in rows[0]
-    for png in ("tracking.png", "errors.png", "control.png"):
+    for png in ("tracking.png", "errors.png", "control.png", "adaptation.png", "approximation.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
