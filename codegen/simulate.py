@@ -53,6 +53,10 @@ LOST_GROWTH = 2.0
 LOST_GROWTH_FLOOR = 0.05
 LOST_TIME_CONSTANTS = 10.0
 LOST_FAR = 10.0
+# An unobserved plant state drifts when it moves by this share of its excursion over the last quarter
+# and ends at least DRIFT_END of its excursion from its start (unobserved_drift).
+DRIFT_SHARE = 0.2
+DRIFT_END = 0.9
 
 
 @dataclass
@@ -307,6 +311,10 @@ def metrics(result: SimResult) -> dict:
     out["lost"] = lost_channels(result, quarters)
     out["diagnostics"] = tuning_diagnostics(result)
     out["warnings"] = tuning_warnings(result, out["diagnostics"])
+    out["unobserved_states"] = unobserved_drift(result)
+    out["warnings"] += [f"plant: state {name}, which no channel observes, drifts: {d['tail_rate']:.3g} per s over "
+                        f"the last quarter, from {d['initial']:.4g} to {d['final']:.4g}"
+                        for name, d in out["unobserved_states"].items() if d["drifting"]]
     if result.diverged:
         out["diverged"] = {"time": result.diverged.time, "signal": result.diverged.signal}
     return out
@@ -457,6 +465,26 @@ def tuning_warnings(result: SimResult, diagnostics: list[dict]) -> list[str]:
                              f"{getattr(ad, limit_key):g} in {pct(name)}: raise {key}.adaptation.{limit_key} "
                              f"or lower {key}.adaptation.{rate}")
     return lines
+
+
+def unobserved_drift(result: SimResult) -> dict[str, dict]:
+    """Per plant state that no channel observes (Plant.unobserved_states): its rate over the last
+    quarter (least squares) and whether it drifts: it moves by at least DRIFT_SHARE of its whole
+    excursion over the last quarter, and ends at least DRIFT_END of that excursion from its start
+    (a state that settles or oscillates does neither)."""
+    plant = result.scenario.plant
+    n, ts = result.steps, result.scenario.config.ts
+    q = max(2, n // 4)
+    out = {}
+    for name in plant.unobserved_states:
+        x = result.plant_state[:n, plant.state_names.index(name)]
+        excursion = float(np.max(np.abs(x - x[0])))
+        tail = x[-q:]
+        rate = float(np.polyfit(np.arange(len(tail)) * ts, tail, 1)[0]) if len(tail) >= 2 else 0.0
+        drifting = bool(excursion > 1e-9 and abs(rate) * len(tail) * ts >= DRIFT_SHARE * excursion
+                        and abs(x[-1] - x[0]) >= DRIFT_END * excursion)
+        out[name] = {"tail_rate": rate, "initial": float(x[0]), "final": float(x[-1]), "drifting": drifting}
+    return out
 
 
 def tracking_rms(result: SimResult) -> np.ndarray:

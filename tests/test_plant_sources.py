@@ -260,3 +260,47 @@ def test_set_overrides_on_the_command_line(tmp_path):
                          (["--set", "novalue"], "--set: expected KEY=VALUE")):
         out = subprocess.run(run + bad, capture_output=True, text=True, cwd=ROOT)
         assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+
+
+CART_POLE = '''
+ts = 0.001
+duration = 4.0
+[plant]
+model = "equations"
+states = ["p", "v", "phi", "w"]
+inputs = ["F"]
+outputs = { angle = "phi" }
+params = { g = 9.81, l = 0.5 }
+rhs = ["v", "F", "w", "(g*sin(phi) - F*cos(phi))/l"]
+initial_state = [0, 0, 0.1, 0]
+[[channel]]
+name = "pole"
+output = "angle"
+input = "F"
+controller_poles = [-5, -5]
+observer_poles = [-30, -30]
+b = -2.0
+u_limit = 50.0
+[channel.fls_a]
+inputs = [{ state = 0, scale = 0.5 }, { state = 1, scale = 2.0 }]
+[channel.adaptation]
+gamma_theta_a = 100.0
+'''
+
+
+def test_simulate_names_an_unobserved_state_that_drifts(tmp_path):
+    """Holding the pendulum up leaves the cart with a velocity: its position drifts, and simulate says so."""
+    config = tmp_path / "cart_pole.toml"
+    config.write_text(CART_POLE)
+    out = subprocess.run([sys.executable, "-m", "codegen", "simulate", str(config), "--out", str(tmp_path / "o"),
+                          "--quiet", "--no-plots"], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    import json
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    drift = m["unobserved_states"]
+    assert set(drift) == {"p", "v"}
+    assert drift["p"]["drifting"] and not drift["v"]["drifting"]
+    assert drift["p"]["tail_rate"] == pytest.approx(drift["v"]["final"], rel=0.05)    # p' = v, settled
+    assert "state p, which no channel observes, drifts" in out.stderr
+    header = (tmp_path / "o" / "trace.csv").read_text().splitlines()[0].split(",")
+    assert {"plant[p]", "plant[v]", "plant[phi]", "plant[w]"} <= set(header)
