@@ -55,7 +55,8 @@ def _print_design(d: dict) -> None:
     np.set_printoptions(precision=5, suppress=True, linewidth=100)
     plant = d["plant"]
     print(f"design {d['source']}: ts = {d['ts']:g} s, duration = {d['duration']:g} s, "
-          + (f"plant {plant['name']}" if plant else "no plant"))
+          + (f"plant {plant['name']} (states {', '.join(plant['state_names'])}; "
+             f"inputs {', '.join(plant['input_names'])})" if plant else "no plant"))
     if plant and plant["unobserved_states"]:
         print(f"  plant states no channel observes: {', '.join(plant['unobserved_states'])}")
     for ch in d["channels"]:
