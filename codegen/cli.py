@@ -1,8 +1,9 @@
 """The ``it3gen`` command line: arguments in, :mod:`codegen.pipeline` called, results printed.
 
 Exit codes: 0 success, 1 a run failed (divergence, a tolerance exceeded, a
-board or emulator that failed), 2 usage or config error. Errors are one line
-on stderr, never a traceback.
+board or emulator that failed, C that gcc refuses), 2 usage or config error.
+Errors are one line on stderr (gcc's diagnostics, indented, below it), never
+a traceback.
 """
 
 from __future__ import annotations

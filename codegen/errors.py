@@ -1,4 +1,4 @@
-"""Errors that the CLI turns into one-line messages and exit codes."""
+"""Errors that the CLI turns into one-line messages and exit codes, and the wording of counts in them."""
 
 from __future__ import annotations
 
@@ -48,12 +48,18 @@ def config_file(source: str | None) -> Iterator[None]:
         raise
 
 
+def counted(n: int, noun: str, plural: str | None = None) -> str:
+    """``n`` and the noun, plural unless n is 1: "1 input", "3 inputs", "1 entry"."""
+    return f"{n} {noun if n == 1 else plural or noun + 's'}"
+
+
 class DoesNotFit(ConfigError):
     """A design whose firmware image exceeds the target's flash or RAM (a usage error: exit 2)."""
 
 
 class RunFailed(Exception):
-    """A run that did not succeed (a build or a compiler that failed, a missing tool): exit 1, one line."""
+    """A run that did not succeed (a build or a compiler that failed, a missing tool): exit 1, one line
+    (a compiler's refusal adds its diagnostics, indented, on the lines below)."""
 
 
 class SimulationDiverged(Exception):

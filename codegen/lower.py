@@ -159,8 +159,9 @@ class _ChannelBuilder:
         return out
 
     # -- the step -------------------------------------------------------------
-    def build_measurements(self) -> None:
-        """Operations every channel runs before any FLS: e1, e~1, x̂ and u⁻ (FLS inputs of other channels)."""
+    def build_measurements(self, read_states: set[int]) -> None:
+        """Operations every channel runs before any FLS: e1, e~1, u⁻ and the x̂_j of ``read_states``, the
+        states some FLS (of any channel) reads: an x̂_j no FLS reads is not formed."""
         cfg, c = self.cfg, self.c
         n = cfg.order
         # inputs keep a range of at least 1 (a reference that is 0 in the scenario may not be on a robot)
@@ -175,8 +176,8 @@ class _ChannelBuilder:
         self.e1 = self.lincomb(self.fmt("e1"), [(1.0, self.y), (-1.0, self.refs[0])], "e1 = y - r (2)")
         self.etilde1 = self.lincomb(self.fmt("etilde1"), [(1.0, self.e1), (-1.0, self.ehat[0])],
                                 "e~1 = e1 - ê1, measurable output error (27)")
-        self.xhat = [self.lincomb(self.fmt(f"xhat{j}"), [(1.0, self.ehat[j]), (1.0, self.refs[j])],
-                                  f"x̂{j + 1} = ê{j + 1} + r^({j}) (2)") for j in range(n)]
+        self.xhat = {j: self.lincomb(self.fmt(f"xhat{j}"), [(1.0, self.ehat[j]), (1.0, self.refs[j])],
+                                     f"x̂{j + 1} = ê{j + 1} + r^({j}) (2)") for j in sorted(read_states)}
         self.pre_ops, self.ops = self.ops, []
 
     def build_control(self, channels: list["_ChannelBuilder"]) -> ChannelPlan:
@@ -270,17 +271,17 @@ class _ChannelBuilder:
                               [(ts * ad.gamma_theta_b, s, "ts gamma_theta_b")], "ts gamma_theta_b s")
             gain_theta_b = self.mul(gain_theta_b_fmt, gain_theta_b_s, u, "ts gamma_theta_b s u (36)")
             self._add(FLSUpdate(fls_b, gain_theta_b, "theta_b += ts gamma_b s zeta_b u (36)"))
-        s_abs = self.signals.get("s_abs")           # formed for the cross term, or here
-        if s_abs is None:
+        laws = [(name, rate) for name, rate in (("Ja", ad.gamma_Ja), ("Jb", ad.gamma_Jb), ("delta", ad.gamma_delta))
+                if rate > 0 and (name != "Jb" or uses_jb)]
+        s_abs = self.signals.get("s_abs")           # formed for the cross term, or here if a law (38) runs
+        if s_abs is None and laws:
             s_abs = self.unary(Abs, self.fmt("s_abs", declared=s.range), s, "|s|")
         u_abs = None
         if uses_jb and ad.gamma_Jb > 0:
             u_abs = self.unary(Abs, self.fmt("u_abs", declared=u_max), u, "|u|")
         increments = {}               # (gain, accumulator format) -> ts gamma |s|: Ja and delta share it when equal
-        for name, rate, extra in (("Ja", ad.gamma_Ja, None), ("Jb", ad.gamma_Jb, u_abs),
-                                  ("delta", ad.gamma_delta, None)):
-            if rate <= 0 or (name == "Jb" and not uses_jb):
-                continue
+        for name, rate in laws:
+            extra = u_abs if name == "Jb" else None
             gain, acc = ts * rate, accs[name]
             key = (gain, acc.frac)
             if extra is None and key in increments:
@@ -432,7 +433,9 @@ def build_plan(scenario, prefix: str, numeric: str = "fixed", headroom: float = 
     for c, ch in enumerate(cfg.channels):
         builders.append(_ChannelBuilder(context, scenario, c, offset))
         offset += ch.order + 1
-    for b in builders:                 # every channel's x̂ and u⁻ exist before any FLS runs
-        b.build_measurements()
+    approximators = [a for a in scenario.controller.fls_a + scenario.controller.fls_b if a is not None]
+    read = {(inp.channel, inp.state) for a in approximators for inp in a.inputs if inp.source == "state"}
+    for c, b in enumerate(builders):   # every channel's x̂ and u⁻ exist before any FLS runs
+        b.build_measurements({j for ch, j in read if ch == c})
     channels = tuple(b.build_control(builders) for b in builders)
     return Plan(cfg.source, prefix, numeric, fls_eval, cfg.ts, headroom, channels, frozen_mapping(profiled))

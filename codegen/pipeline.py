@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from .compiler import check_compiles
 from .config import Config, load_config
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
@@ -205,16 +206,19 @@ class Generated:
 
 def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
              extra_files: Callable[[dict], dict[str, str]] | None = None) -> Generated:
-    """Plan, render and write the C of a design into ``out`` (replaced atomically).
+    """Plan, render, compile-check and write the C of a design into ``out`` (replaced atomically).
 
     The formats come from the design's own scenario (its full duration), never
     from a shorter run, so the C does not depend on ``--duration``; that run
-    is cached (:mod:`codegen.profile`). ``extra_files(layout)`` adds files (the
-    firmware glue) to the same atomic write.
+    is cached (:mod:`codegen.profile`). The controller's C must compile
+    with the strict flags (:func:`codegen.compiler.check_compiles`), else
+    RunFailed with gcc's message and ``out`` untouched. ``extra_files(layout)``
+    adds files (the firmware glue) to the same atomic write.
     """
     plan = build_plan(build_scenario(config), options.prefix, options.numeric, options.headroom,
                       fls_eval=options.fls_eval, progress=options.progress)
     files = render(plan)
+    check_compiles(files, f"{plan.prefix}_controller.c")
     layout = json.loads(files["layout.json"])
     if extra_files is not None:
         files.update(extra_files(layout))

@@ -16,7 +16,6 @@ import ctypes
 import dataclasses
 import json
 import math
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -24,13 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from . import interface
+from .compiler import CompileError, gcc
 from .contract import ExternalChannelState, ExternalDiagnostics
-from .errors import RunFailed
 from .fileio import atomic_write
 from .progress import Progress
 from .qformat import q_wide
 
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Wcast-qual", "-Werror"]
 TOLERANCES = {
     "fixed": {"u_max_err_rel": 1e-3, "closed_loop_rms_rel_diff": 0.02, "overflow_count": 0},
     "float": {"u_max_err_rel": 1e-5, "closed_loop_rms_rel_diff": 0.02, "overflow_count": 0},
@@ -58,21 +56,13 @@ double it3v_time_steps({p}_state_t *s, const {p}_inputs_t *in, {p}_outputs_t *ou
 """
 
 
-class CompileError(RunFailed):
-    """gcc refused the generated code (or the harness)."""
-
-
 def compile_shared(gen_dir: Path, build_dir: Path, prefix: str) -> Path:
     """gcc the generated C and the timing harness into a shared library."""
     harness = build_dir / "it3v_harness.c"
     harness.write_text(HARNESS.format(p=prefix))
     lib = build_dir / f"lib{prefix}_controller.so"
-    cmd = ["gcc", *CFLAGS, "-O2", "-fPIC", "-shared", f"-I{gen_dir}", str(gen_dir / f"{prefix}_controller.c"),
-           str(harness), "-o", str(lib)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        first = (proc.stderr.strip().splitlines() or ["gcc failed"])[0]
-        raise CompileError(f"gcc failed on the generated code: {first}")
+    gcc(["-O2", "-fPIC", "-shared", f"-I{gen_dir}", str(gen_dir / f"{prefix}_controller.c"), str(harness),
+         "-o", str(lib)], "the generated code")
     return lib
 
 

@@ -16,7 +16,12 @@ from codegen.fileio import write_directory
 from codegen.lower import build_plan
 from codegen.render import render
 from codegen.simulate import build_scenario
-from codegen.verify import CFLAGS, CLibrary, compile_shared
+from codegen import pipeline
+from codegen.cli import main
+from codegen.compiler import CFLAGS, CompileError
+from codegen.errors import RunFailed
+from codegen.pipeline import CodegenOptions
+from codegen.verify import CLibrary, compile_shared
 
 from conftest import EXAMPLES, MINIMAL_CONFIG, run_cli
 
@@ -286,3 +291,101 @@ def test_report_lists_every_signal(write_config, tmp_path):
     for word in ("| signal |", "c0_ehat0", "c0_u ", "Q", "worst-case error"):
         assert word in proc.stdout
     assert run_cli("generate", str(write_config()), "--out", str(tmp_path / "g"), "--prefix", "9x").returncode == 2
+
+
+# ---------------------------------------------------------------- nothing unused, nothing that gcc refuses
+
+PATROL = (EXAMPLES / "patrol_robot.toml").read_text().replace("duration = 30.0", "duration = 2.0")
+PENDULUMS = (EXAMPLES / "inverted_pendulums.toml").read_text().replace("duration = 10.0", "duration = 1.0")
+PARTIAL_DESIGNS = {
+    # a(x) reads x̂2 only: x̂1 is formed for no FLS
+    "patrol_state1": (PATROL, {"inputs = [{ state = 0, scale = 0.6 }, { state = 1, scale = 1.2 }]":
+                               "inputs = [{ state = 1, scale = 20 }]"},
+                      {0: ({"xhat1"}, {"xhat0"})}),
+    # x11's FLS reads x21's x̂1 only, x21's reads its x̂2 and u[x11]: x11 forms no x̂, x21 both
+    "cross_channel": (PENDULUMS, {
+        'inputs = [{ channel = "x11", state = 0, scale = 0.5 }, { channel = "x11", state = 1, scale = 2.0 }]':
+        'inputs = [{ channel = "x21", state = 0, scale = 0.5 }]',
+        'inputs = [{ channel = "x21", state = 0, scale = 0.5 }, { channel = "x21", state = 1, scale = 2.0 }]':
+        'inputs = [{ channel = "x21", state = 1, scale = 2.0 }, { control = "x11", scale = 100.0 }]'},
+                      {0: (set(), {"xhat0", "xhat1"}), 1: ({"xhat0", "xhat1"}, set())}),
+    # adaptation frozen, no cross term, b known: no |s| (for no law (38)), and the runtime's |.|,
+    # reciprocal, 48-bit theta update (fixed) and accumulator update (float) go uncalled
+    "frozen": (MINIMAL_CONFIG, {"gamma_theta_a = 10.0": "gamma_theta_a = 0.0\ngamma_Ja = 0.0\n"
+                                "gamma_delta = 0.0\n\n[channel.compensator]\ncross_term = false\n"},
+               {0: ({"s", "etilde1"}, {"s_abs"})}),
+}
+
+
+@pytest.mark.parametrize("name", list(PARTIAL_DESIGNS))
+def test_what_a_design_does_not_use_is_no_warning(name, write_config, tmp_path):
+    """An x̂_j that no FLS (of any channel) reads, or |s| without a law (38), is not formed (it would be
+    "set but not used"); a runtime function the design does not call is no warning: the C compiles with
+    the strict flags in every mode."""
+    text, replace, expected = PARTIAL_DESIGNS[name]
+    path = write_config(text, replace=replace)
+    assert main(["generate", str(path), "--out", str(tmp_path / "gen"), "--quiet"]) == 0
+    cfg, profiled = load_config(path), None
+    for numeric in ("fixed", "float"):
+        for fls_eval in ("sparse", "dense"):
+            plan = build_plan(build_scenario(cfg), "tc", numeric, profiled=profiled, fls_eval=fls_eval)
+            profiled = plan.profiled
+            for c, (formed, absent) in expected.items():
+                names = set(plan.channels[c].signals)
+                assert formed <= names and not absent & names, (c, sorted(names))
+            out = tmp_path / f"{numeric}_{fls_eval}"
+            write_directory(render(plan), out)
+            proc = subprocess.run(["gcc", *CFLAGS, "-O2", "-c", "tc_controller.c", "-o", "tc.o"], cwd=out,
+                                  capture_output=True, text=True)
+            assert proc.returncode == 0, proc.stderr
+
+
+def _broken(files: dict) -> dict:
+    """The rendered files with two faults in the .c that gcc reports on separate lines."""
+    name = next(n for n in files if n.endswith(".c"))
+    faults = ("static int it3t_unused(void) { return 0; }\n"           # -Wunused-function: not in -fsyntax-only
+              "int it3t_narrow(long v);\nint it3t_narrow(long v) { return v; }\n")   # -Wconversion
+    return {**files, name: files[name] + faults}
+
+
+def test_generate_writes_nothing_that_gcc_refuses(write_config, tmp_path, monkeypatch, capsys):
+    """generate compiles the C with the strict flags first: RunFailed with gcc's whole message, --out untouched."""
+    config = pipeline.load(write_config())
+    out = tmp_path / "gen"
+    out.mkdir()
+    (out / "keep.txt").write_text("the previous design")
+    real_render = pipeline.render
+    monkeypatch.setattr(pipeline, "render", lambda plan: _broken(real_render(plan)))
+    with pytest.raises(RunFailed) as err:
+        pipeline.generate(config, out, CodegenOptions(prefix="tc"))
+    message = str(err.value)
+    assert message.startswith("gcc refused the generated tc_controller.c:\n")
+    assert "[-Werror=unused-function]" in message and "[-Werror=conversion]" in message
+    assert "tc_controller.c:" in message and "it3gen-cc-" not in message     # the file's name, not the temporary
+    assert {p.name: p.read_text() for p in out.iterdir()} == {"keep.txt": "the previous design"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["design.toml", "gen"]
+    assert main(["generate", str(config.source), "--out", str(out), "--quiet"]) == 1
+    stderr = capsys.readouterr().err
+    assert stderr.startswith("it3gen: error: gcc refused the generated ctl_controller.c:\n  ctl_controller.c:")
+    assert "it3t_unused" in stderr and "[-Werror=conversion]" in stderr and "Traceback" not in stderr
+    assert {p.name for p in out.iterdir()} == {"keep.txt"}
+
+
+def test_generate_without_gcc_fails(write_config, tmp_path, monkeypatch):
+    monkeypatch.setattr("codegen.compiler.shutil.which", lambda name: None)
+    with pytest.raises(RunFailed, match="gcc is not installed"):
+        pipeline.generate(pipeline.load(write_config()), tmp_path / "gen")
+    assert not (tmp_path / "gen").exists()
+
+
+def test_compile_shared_reports_gccs_whole_message(minimal_c, tmp_path):
+    """verify's build shows every line of gcc's refusal, not only the first."""
+    gen = tmp_path / "gen"
+    files = {p.name: p.read_text() for p in minimal_c[3].iterdir()}
+    write_directory(_broken(files), gen)
+    with pytest.raises(CompileError) as err:
+        compile_shared(gen, tmp_path, "tc")
+    lines = str(err.value).splitlines()
+    assert lines[0] == "gcc refused the generated code:"
+    assert any("it3t_unused" in line for line in lines) and any("[-Werror=conversion]" in line for line in lines)
+    assert all(line.startswith("  ") for line in lines[1:]) and len(lines) > 4

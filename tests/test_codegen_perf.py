@@ -16,7 +16,8 @@ from codegen.fileio import write_directory
 from codegen.lower import build_plan
 from codegen.render import render
 from codegen.simulate import build_scenario
-from codegen.verify import CFLAGS, HARNESS, CLibrary
+from codegen.compiler import CFLAGS
+from codegen.verify import HARNESS, CLibrary
 
 from conftest import EXAMPLES, MINIMAL_CONFIG
 

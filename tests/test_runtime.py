@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import pytest
 
 from codegen import c_runtime
-from codegen.verify import CFLAGS
+from codegen.compiler import CFLAGS
 from hil import emulators
 
 from conftest import ROOT

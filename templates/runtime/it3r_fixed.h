@@ -23,6 +23,13 @@
 #endif
 
 /* it3gen: begin runtime */
+/* a function that only some designs call (|.|, the reciprocal, the 48-bit theta update): no warning where unused */
+#if defined(__GNUC__)
+#define IT3R_MAYBE_UNUSED __attribute__((unused))
+#else
+#define IT3R_MAYBE_UNUSED
+#endif
+
 #define IT3R_I32_MAX ((int64_t)2147483647)
 #define IT3R_I32_MIN ((int64_t)-2147483647 - 1)
 #define IT3R_ONE ((int64_t)1073741824)   /* 1.0 in Q1.30 */
@@ -36,7 +43,7 @@ static int32_t it3r_sat(int64_t v, it3r_state_t *s)
 }
 
 /* |v|, saturated (counted) for the one value without a positive counterpart */
-static int32_t it3r_abs(int32_t v, it3r_state_t *s)
+IT3R_MAYBE_UNUSED static int32_t it3r_abs(int32_t v, it3r_state_t *s)
 {
     if (v == (int32_t)IT3R_I32_MIN) {
         s->overflow_count++;
@@ -144,7 +151,7 @@ static int32_t it3r_muls32x16(int32_t a, uint16_t b)
 }
 
 /* a b = (returned) 2^16 + *lo exactly, a signed: the 48-bit increments of (36) */
-static int32_t it3r_mul48(int32_t a, uint16_t b, uint16_t *lo)
+IT3R_MAYBE_UNUSED static int32_t it3r_mul48(int32_t a, uint16_t b, uint16_t *lo)
 {
     int16_t ah = (int16_t)(a >> 16);
     uint16_t al = (uint16_t)a;
@@ -308,7 +315,7 @@ static uint32_t it3r_recip_norm(uint32_t m)
 }
 
 /* 2^shift / d for d > 0, saturated to int32 */
-static int32_t it3r_recip(int32_t d, int8_t shift, it3r_state_t *s)
+IT3R_MAYBE_UNUSED static int32_t it3r_recip(int32_t d, int8_t shift, it3r_state_t *s)
 {
     uint32_t m = (uint32_t)d;
     int16_t k;

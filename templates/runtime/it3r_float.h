@@ -17,6 +17,13 @@
 #endif
 
 /* it3gen: begin runtime */
+/* a function that only some designs call (the adaptive laws' update): no warning where unused */
+#if defined(__GNUC__)
+#define IT3R_MAYBE_UNUSED __attribute__((unused))
+#else
+#define IT3R_MAYBE_UNUSED
+#endif
+
 static float it3r_clampf(float v, float lo, float hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
@@ -29,7 +36,7 @@ static float it3r_absf(float v)
 
 /* value = hi + lo: compensated (Kahan) accumulation, so small updates of the
  * adaptive laws are not lost to float rounding; kept in [low, high]. */
-static void it3r_acc_add(float *hi, float *lo, float delta, float low, float high)
+IT3R_MAYBE_UNUSED static void it3r_acc_add(float *hi, float *lo, float delta, float low, float high)
 {
     float y = delta + *lo;
     float t = *hi + y;
