@@ -20,7 +20,7 @@ from hil.harness import BoardError
 
 from . import pipeline
 from .fls import KINDS as FLS_KINDS
-from .errors import ConfigError, RunFailed, config_file
+from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 
@@ -60,8 +60,9 @@ def _print_design(d: dict) -> None:
         print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  b = {ch['b'] if ch['b'] is not None else 'estimated'}"
               f", b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
     for f in d["fls"]:
-        print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {len(f['inputs'])} inputs, sets {f['sets']}, "
-              f"{f['rules']} rules (at most {f['max_active_rules']} fire), {f['parameters']} parameters")
+        print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {counted(len(f['inputs']), 'input')}, "
+              f"sets {f['sets']}, {counted(f['rules'], 'rule')} (at most {f['max_active_rules']} fire), "
+              f"{counted(f['parameters'], 'parameter')}")
         for inp in f["inputs"]:
             print(f"  input {inp['signal']} / {inp['scale']:g}")
 
@@ -133,8 +134,8 @@ def cmd_generate(args) -> int:
     plan, layout = generated.plan, generated.layout
     for ch in plan.channels:
         for f in ch.fls:
-            print(f"FLS {f.label}: {f.n_rules} rules, at most {f.max_active} evaluated per step "
-                  f"({plan.fls_eval}), {f.theta.count} consequents")
+            print(f"FLS {f.label}: {counted(f.n_rules, 'rule')}, at most {f.max_active} evaluated per step "
+                  f"({plan.fls_eval}), {counted(f.theta.count, 'consequent')}")
     print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json "
           f"({options.numeric} point, prefix {options.prefix}, learned-parameter image {layout['export_bytes']} bytes)")
     if args.report:
@@ -193,11 +194,11 @@ def cmd_hil(args) -> int:
     out = Path(args.out)
     done = pipeline.hil(config, out, options, _codegen_options(args))
     s = done.summary
-    print(f"hil {config.source} on {s['target']} ({s['mode']}): {s['frames']} frames, "
-          f"{s['crc_errors']} CRC errors, {s['timeouts']} timeouts, "
+    print(f"hil {config.source} on {s['target']} ({s['mode']}): {counted(s['frames'], 'frame')}, "
+          f"{counted(s['crc_errors'], 'CRC error')}, {counted(s['timeouts'], 'timeout')}, "
           f"max latency {s['max_latency_ms']:.2f} ms, closed_loop_rms_rel_diff "
           f"{s['closed_loop_rms_rel_diff']:.3g}"
-          + (f", {s['deadline_misses']} deadline misses" if args.realtime else ""))
+          + (f", {counted(s['deadline_misses'], 'deadline miss', 'deadline misses')}" if args.realtime else ""))
     print(f"wrote {out}/hil.json, trace.csv, serial.log and plots")
     if done.result.diverged:
         return _fail(str(done.result.diverged))

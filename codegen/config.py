@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .errors import ConfigError, config_file
+from .errors import ConfigError, config_file, counted
 from .fls import DEFAULT_SIGMA, IT3FLS
 from .plants import PLANT_MODELS, Disturbance, read_disturbance
 from .reference import ConstantReference, Reference, read_reference
@@ -156,7 +156,7 @@ def _poles(n: int) -> Callable[[Any, str], list[complex]]:
                 re, im = vector(2)(p, f"{key}[{i}]")
                 poles += [complex(re, im), complex(re, -im)]
         if len(poles) != n:
-            raise ConfigError(key, f"expected {n} poles for order {n}, got {len(poles)}")
+            raise ConfigError(key, f"expected {counted(n, 'pole')} for order {n}, got {len(poles)}")
         for p in poles:
             if p.real >= 0:
                 raise ConfigError(key, f"pole {p:g} is not in the open left half-plane (not Hurwitz)")
@@ -179,11 +179,12 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
         if isinstance(centers, list) and centers and all(is_real(c) for c in centers):
             centers = [centers] * n
         if not isinstance(centers, list) or len(centers) != n:
-            raise ConfigError(table.key("centers"), f"expected one list of centers, or {n} lists (one per input)")
+            raise ConfigError(table.key("centers"),
+                              f"expected one list of centers, or {counted(n, 'list')} (one per input)")
         table.get("sets", as_given, None)            # centers give the sets
     else:
-        sets = table.get("sets", at_least(2), 3)
-        centers = [[-1.0 + 2.0 * j / (sets - 1) for j in range(sets)] for _ in range(n)]
+        sets = table.get("sets", _set_counts(n), [3] * n)
+        centers = [[-1.0 + 2.0 * j / (p - 1) for j in range(p)] for p in sets]
     # Paper, Examples 3-4: centers -1, 0, 1 with upper/lower widths 0.8/0.4,
     # i.e. 0.8 and 0.4 times the spacing of the centers (one width per input).
     n_sets = [len(c) if isinstance(c, list) else 1 for c in centers]
@@ -209,6 +210,17 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
         raise ConfigError(table.key("theta0"), f"{theta0:g} is outside theta_range {list(theta_range)}")
     table.finish()
     return FLSConfig(function, inputs, fls, theta0, theta_range, table.path)
+
+
+def _set_counts(n: int) -> Callable[[Any, str], list[int]]:
+    """Sets per input of an FLS with n inputs: one count for all, or a list of one per input; each >= 2."""
+    def read(value: Any, key: str) -> list[int]:
+        if not isinstance(value, list):
+            return [at_least(2)(value, key)] * n
+        if len(value) != n:
+            raise ConfigError(key, f"expected one count per input ({n}), got {len(value)}")
+        return [at_least(2)(v, f"{key}[{i}]") for i, v in enumerate(value)]
+    return read
 
 
 def _read_fls_input(table: Table, own: int, names: list[str], orders: list[int]) -> FLSInput:

@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from codegen.errors import ConfigError
+from codegen.errors import ConfigError, counted
 from codegen.validate import is_real, number
 
 KINDS = ("type1", "type2", "type3")
@@ -94,7 +94,7 @@ def _parse_widths(value: Any, name: str, n_sets: list[int]) -> list[list[tuple[f
             raise ConfigError(name, "must be a number, one number per input, "
                               f"or one list (one number per set) per input, got {value!r}")
         if len(per_input) != len(n_sets):
-            raise ConfigError(name, f"has {len(per_input)} entries, expected one per input "
+            raise ConfigError(name, f"has {counted(len(per_input), 'entry', 'entries')}, expected one per input "
                               f"({len(n_sets)})")
         keys = [f"{name}[{i}]" for i in range(len(n_sets))]
     out = []
@@ -104,7 +104,7 @@ def _parse_widths(value: Any, name: str, n_sets: list[int]) -> list[list[tuple[f
             pairs = [(number(entry, key), key)] * p
         else:
             if len(items) != p:
-                raise ConfigError(key, f"has {len(items)} entries, expected one per set ({p})")
+                raise ConfigError(key, f"has {counted(len(items), 'entry', 'entries')}, expected one per set ({p})")
             pairs = [(number(w, f"{key}[{j}]"), f"{key}[{j}]") for j, w in enumerate(items)]
         for w, k in pairs:
             if not w > 0:

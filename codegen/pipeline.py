@@ -183,8 +183,8 @@ def table1(config: Config, duration: float | None = None, seed: int | None = Non
     for label, get in rows:
         lines.append(f"| {label} | " + " | ".join(f"{get(results[k]):.5g}" for k in FLS_KINDS) + " |")
     approximators = runs["type3"].scenario.controller.fls_a + runs["type3"].scenario.controller.fls_b
-    sets = max(max(a.fls.n_sets) for a in approximators if a is not None)
-    lines.append("| No. of MFs per input | " + " | ".join(str(sets) for _ in FLS_KINDS) + " |")
+    sets = ", ".join(str(p) for p in sorted({p for a in approximators if a is not None for p in a.fls.n_sets}))
+    lines.append("| No. of MFs per input | " + " | ".join(sets for _ in FLS_KINDS) + " |")
     diverged = [k for k in FLS_KINDS if "diverged" in results[k]]
     if diverged:
         lines.append("")

@@ -15,7 +15,7 @@ import math
 import numbers
 from typing import Any, Callable, Iterable
 
-from .errors import ConfigError
+from .errors import ConfigError, counted
 
 Reader = Callable[[Any, str], Any]
 _REQUIRED = object()
@@ -85,7 +85,7 @@ def vector(length: int | None = None) -> Reader:
         if not isinstance(value, list):
             raise ConfigError(key, f"expected a list of numbers, got {value!r}")
         if length is not None and len(value) != length:
-            raise ConfigError(key, f"expected {length} numbers, got {len(value)}")
+            raise ConfigError(key, f"expected {counted(length, 'number')}, got {len(value)}")
         return [number(v, f"{key}[{i}]") for i, v in enumerate(value)]
     return read
 

@@ -175,7 +175,8 @@ class Board:
                 raise BoardError(f"board refused PARAM_READ at offset {len(data)}")
             offset, part = proto.unpack_param_data(frame.payload)
             if offset != len(data) or not part:
-                raise BoardError(f"PARAM_DATA for offset {offset} with {len(part)} bytes, expected offset {len(data)}")
+                raise BoardError(f"PARAM_DATA for offset {offset} with {proto.n_bytes(len(part))}, "
+                                 f"expected offset {len(data)}")
             data += part
         return data[:size]
 

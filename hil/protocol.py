@@ -97,6 +97,11 @@ class Frame:
     payload: bytes = b""
 
 
+def n_bytes(n: int) -> str:
+    """A byte count in a message: "1 byte", "3 bytes"."""
+    return f"{n} byte" if n == 1 else f"{n} bytes"
+
+
 def crc16(data: bytes) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xorout)."""
     return binascii.crc_hqx(data, 0xFFFF)
@@ -141,7 +146,7 @@ def cobs_decode(data: bytes) -> bytes:
         code = data[r]
         r += 1
         if code - 1 > n - r:
-            raise ValueError(f"COBS: block of {code - 1} bytes runs past the end ({n - r} left)")
+            raise ValueError(f"COBS: block of {n_bytes(code - 1)} runs past the end ({n - r} left)")
         out += data[r:r + code - 1]
         r += code - 1
         if code != 0xFF and r < n:
@@ -278,7 +283,7 @@ def _value_format(numeric: int) -> str:
 
 def _need(payload: bytes, size: int, what: str, exact: bool = True) -> None:
     if (len(payload) != size) if exact else (len(payload) < size):
-        raise ValueError(f"{what} payload is {len(payload)} bytes, expected {'' if exact else 'at least '}{size}")
+        raise ValueError(f"{what} payload is {n_bytes(len(payload))}, expected {'' if exact else 'at least '}{size}")
 
 
 def pack_values(values: Sequence[float], numeric: int) -> bytes:
@@ -291,7 +296,7 @@ def pack_values(values: Sequence[float], numeric: int) -> bytes:
 def unpack_values(data: bytes, numeric: int) -> list:
     fmt = _value_format(numeric)
     if len(data) % 4:
-        raise ValueError(f"{len(data)} bytes is not a whole number of 4-byte values")
+        raise ValueError(f"{n_bytes(len(data))} is not a whole number of 4-byte values")
     return list(struct.unpack(f"<{len(data) // 4}{fmt}", data))
 
 

@@ -1,14 +1,16 @@
 """Config validation: every error is one line naming the file and key, exit 2."""
 
+import numpy as np
 import pytest
 
+from codegen import pipeline
 from codegen.cli import main
 from codegen.config import load_config
-from codegen.errors import ConfigError, config_file
+from codegen.errors import ConfigError, config_file, counted
 from codegen.plants import Disturbance
 from codegen.reference import SineReference, StepReference
 
-from conftest import run_cli
+from conftest import EXAMPLES, run_cli
 
 
 def check(path, capsys):
@@ -79,6 +81,57 @@ def test_uncovered_umf_names_input_and_point(write_config, capsys):
 def test_wrong_shape_of_width_list(write_config, capsys):
     code, err = check(write_config(replace={"upper_width = 0.8": "upper_width = [0.8, 0.8, 0.8]"}), capsys)
     assert code == 2 and "channel[0].fls_a.upper_width" in err
+
+
+DEFAULT_WIDTHS = {"lower_width = 0.4\nupper_width = 0.8\n": ""}
+
+
+def test_sets_one_count_or_one_per_input(write_config, capsys):
+    """sets = 4 (every input) or [2, 4] (one per input); the default widths follow each input's spacing."""
+    fls = load_config(write_config(replace={"sets = 3": "sets = 4", **DEFAULT_WIDTHS})).channels[0].fls_a.fls
+    assert fls.n_sets == (4, 4)
+    path = write_config(replace={"sets = 3": "sets = [2, 4]", **DEFAULT_WIDTHS})
+    fls = load_config(path).channels[0].fls_a.fls
+    assert fls.n_sets == (2, 4) and fls.n_rules == 8
+    np.testing.assert_allclose(fls.centers[0], [-1.0, 1.0])
+    np.testing.assert_allclose(fls.centers[1], [-1.0, -1.0 / 3.0, 1.0 / 3.0, 1.0])
+    for i, spacing in enumerate((2.0, 2.0 / 3.0)):
+        np.testing.assert_allclose(fls.upper_width[i], 0.8 * spacing)
+        np.testing.assert_allclose(fls.lower_width[i], 0.4 * spacing)
+    assert main(["check", str(path)]) == 0
+    assert "2 inputs, sets [2, 4], 8 rules" in capsys.readouterr().out
+
+
+def test_table1_states_each_count_of_sets(write_config):
+    """Table 1's "No. of MFs per input" row with the counts of sets = [2, 4], not only the largest."""
+    path = write_config(replace={"sets = 3": "sets = [2, 4]", **DEFAULT_WIDTHS})
+    text, _ = pipeline.table1(pipeline.load(path), duration=0.1)
+    assert "| No. of MFs per input | 2, 4 | 2, 4 | 2, 4 |" in text.splitlines()
+
+
+@pytest.mark.parametrize("sets, key, message", [
+    ("[2, 3, 3]", "channel[0].fls_a.sets", "expected one count per input (2), got 3"),
+    ("[3]", "channel[0].fls_a.sets", "expected one count per input (2), got 1"),
+    ("[3, 1]", "channel[0].fls_a.sets[1]", "must be >= 2, got 1"),
+    ("[2.5, 3]", "channel[0].fls_a.sets[0]", "expected an integer, got 2.5"),
+    ("1", "channel[0].fls_a.sets", "must be >= 2, got 1"),
+])
+def test_sets_errors_name_the_entry(write_config, capsys, sets, key, message):
+    path = write_config(replace={"sets = 3": f"sets = {sets}"})
+    code, err = check(path, capsys)
+    assert code == 2
+    assert err == f"it3gen: error: {path}: {key}: {message}\n"
+
+
+def test_counts_read_in_the_singular_and_the_plural(write_config, capsys):
+    assert main(["check", str(EXAMPLES / "patrol_robot.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "type3, 2 inputs, sets [3, 3], 9 rules" in out and "type3, 1 input, sets [3], 3 rules" in out
+    code, err = check(write_config(replace={"lower_width = 0.4": "lower_width = [0.4]"}), capsys)
+    assert code == 2 and "lower_width: has 1 entry, expected one per input (2)" in err
+    assert (counted(1, "timeout"), counted(0, "timeout"), counted(1, "deadline miss", "deadline misses"),
+            counted(2, "deadline miss", "deadline misses")) == ("1 timeout", "0 timeouts", "1 deadline miss",
+                                                                  "2 deadline misses")
 
 
 def test_missing_file_and_bad_toml(tmp_path, capsys):
