@@ -54,9 +54,10 @@ def _print_design(d: dict) -> None:
         print(f"\nchannel {ch['name']} (order {ch['order']}, output {ch['output']}, input {ch['input']})")
         print(f"  Kc = {np.array(ch['Kc'])}   controller poles {ch['controller_poles']}")
         print(f"  Lo = {np.array(ch['Lo'])}   observer poles {ch['observer_poles']}")
-        for key in ("Pc", "Po"):
+        for key, name in (("Pc", "Pc"), ("Po", "Po"), ("observer_Ad", "Ad"), ("observer_Bd", "Bd")):
             rows = str(np.array(ch[key])).replace("\n", "\n       ")
-            print(f"  {key} = {rows}")
+            note = f"   observer ê <- Ad ê + Bd e1 over ts = {d['ts']:g} s (exact ZOH)" if name == "Bd" else ""
+            print(f"  {name} = {rows}{note}")
         print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  b = {ch['b'] if ch['b'] is not None else 'estimated'}"
               f", b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
     for f in d["fls"]:
@@ -273,7 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="it3gen", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("check", help="print the derived design (gains, Pc, Po, FLS)")
+    p = sub.add_parser("check", help="print the derived design (gains, poles, Pc, Po, the discrete observer, FLS)")
     p.add_argument("config")
     p.add_argument("--json", action="store_true", help="print the design as JSON")
     p.add_argument("--fls", choices=FLS_KINDS, help="override the kind of every FLS")

@@ -83,14 +83,41 @@ class ChannelDesign:
     Bd: np.ndarray          # observer input (e_1) over one period
     surrogate_gain: float   # kappa: s = kappa * e~_1 stands for e~^T Po Pi
     PcLo: np.ndarray        # Pc Lo, for the cross term ê^T Pc Lo e~_1 of (56)
+    controller_poles: list[complex]   # of Xi_c: the config's, or polynomial_roots of Kc
+    observer_poles: list[complex]     # of Xi_o: the config's, or polynomial_roots of Lo
 
-    @property
-    def controller_poles(self) -> np.ndarray:
-        return np.sort_complex(np.linalg.eigvals(self.Xi_c))
 
-    @property
-    def observer_poles(self) -> np.ndarray:
-        return np.sort_complex(np.linalg.eigvals(self.Xi_o))
+ROOT_MATCH = 1e-9           # relative coefficient error up to which averaged roots stand for the polynomial
+
+
+def polynomial_roots(coeffs: np.ndarray) -> list[complex]:
+    """The roots of the polynomial ``coeffs`` (highest power first), repeated roots as the repeated values.
+
+    A root of multiplicity m comes out of np.roots as a cluster of spread
+    ~eps^(1/m) (1e-4 relative for m = 4): the coarsest clustering whose
+    averaged roots reproduce the coefficients within ROOT_MATCH (relative to
+    the polynomial of the roots' magnitudes) replaces each cluster by its
+    mean, which is accurate to ~eps. Sorted by real, then imaginary part.
+    """
+    coeffs = np.asarray(coeffs, dtype=float)
+    roots = np.sort_complex(np.roots(coeffs))
+    scale = max(1.0, float(np.max(np.abs(roots), initial=0.0)))
+    bound = np.abs(np.poly(-np.abs(roots))) * abs(coeffs[0])
+    for tol in (1e-1, 1e-2, 1e-3, 1e-4, 1e-6, 1e-9):
+        clusters: list[list[complex]] = []
+        for r in roots:
+            near = next((c for c in clusters if abs(r - np.mean(c)) <= tol * scale), None)
+            if near is None:
+                clusters.append([r])
+            else:
+                near.append(r)
+        merged = []
+        for c in clusters:
+            mean = complex(np.mean(c))
+            merged += [complex(mean.real) if abs(mean.imag) <= ROOT_MATCH * scale else mean] * len(c)
+        if np.all(np.abs(coeffs[0] * np.poly(merged) - coeffs) <= ROOT_MATCH * bound):
+            return sorted(merged, key=lambda v: (v.real, v.imag))
+    return [complex(r) for r in roots]
 
 
 def dc_surrogate_gain(xi_o: np.ndarray, po: np.ndarray) -> float:
@@ -126,7 +153,10 @@ def design_channel(ch: ChannelConfig, ts: float) -> ChannelDesign:
     pc, po = lyapunov(xi_c, qc), lyapunov(xi_o, qo)
     ad, bd = zoh(xi_c - np.outer(lo, psi), lo, ts)
     kappa = ch.compensator.surrogate_gain or dc_surrogate_gain(xi_o, po)
-    return ChannelDesign(ch.name, n, kc, lo, qc, qo, pc, po, xi_c, xi_o, ad, bd, kappa, pc @ lo)
+    poles_c = ch.controller_poles or polynomial_roots(np.concatenate(([1.0], kc[::-1])))
+    poles_o = ch.observer_poles or polynomial_roots(np.concatenate(([1.0], lo)))
+    return ChannelDesign(ch.name, n, kc, lo, qc, qo, pc, po, xi_c, xi_o, ad, bd, kappa, pc @ lo,
+                         list(poles_c), list(poles_o))
 
 
 def _fmt(values: np.ndarray) -> str:

@@ -141,13 +141,13 @@ def _matrix(a: np.ndarray) -> list:
     return np.round(np.asarray(a, dtype=float), 10).tolist()
 
 
-def _poles(values: np.ndarray) -> list:
-    """Poles as numbers, or [re, im] pairs; repeated real roots lose their rounding noise."""
+def _poles(values: list[complex]) -> list:
+    """Poles as numbers, a conjugate pair once as [re, im] with im > 0 (design.py keeps repeated roots exact)."""
     out = []
     for v in values:
-        if abs(v.imag) <= 1e-6 * max(1.0, abs(v)):
+        if v.imag == 0:
             out.append(float(f"{v.real:.10g}"))
-        else:
+        elif v.imag > 0:
             out.append([float(f"{v.real:.10g}"), float(f"{v.imag:.10g}")])
     return out
 

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from codegen.design import companion, dc_surrogate_gain, gains_from_poles, lyapunov, zoh
+from codegen import pipeline
+from codegen.cli import main
+from codegen.design import companion, dc_surrogate_gain, gains_from_poles, lyapunov, polynomial_roots, zoh
 
 from conftest import EXAMPLES, run_cli
 
@@ -93,3 +95,52 @@ def test_check_text_lists_design():
     assert proc.returncode == 0, proc.stderr
     for word in ("Kc", "Lo", "Pc", "Po", "observer poles", "rules"):
         assert word in proc.stdout
+
+
+def test_polynomial_roots_keep_repeated_roots_and_separate_close_ones():
+    """A root of multiplicity m leaves np.roots as a cluster of spread ~eps^(1/m): it comes back as the root."""
+    for roots in ([-2.0] * 3, [-20.0] * 4, [-1.0, -1000.0, -1000.0], [-40.0] * 8):
+        raw = np.roots(np.poly(roots))
+        assert np.max(np.abs(raw.imag)) > 1e-9 or np.ptp(raw.real) > 1e-9   # the noise this removes
+        got = polynomial_roots(np.poly(roots))
+        assert all(r.imag == 0 for r in got)
+        np.testing.assert_allclose([r.real for r in got], sorted(roots), rtol=1e-12)
+    pair = polynomial_roots(np.poly([-1 + 1j, -1 - 1j] * 2))
+    np.testing.assert_allclose(pair, [-1 - 1j, -1 - 1j, -1 + 1j, -1 + 1j], rtol=1e-12)
+    close = polynomial_roots(np.poly([-10.0, -10.05]))        # distinct: not averaged
+    np.testing.assert_allclose([r.real for r in close], [-10.05, -10.0], rtol=1e-12)
+    assert [float(f"{r.real:.10g}") for r in polynomial_roots([1.0, 6.0, 12.0, 8.0])] == [-2.0] * 3   # (s + 2)^3
+
+
+FJ_POLES = "controller_poles = [-10, -10, -10, -10]   # (55), step 1\nobserver_poles = [-20, -20, -20, -20]\n"
+
+
+@pytest.mark.parametrize("gains, controller, observer", [
+    ("controller_poles = [-20, -20, -20, -20]\nobserver_poles = [-20, -20, -20, -20]\n",
+     [-20.0] * 4, [-20.0] * 4),
+    ("controller_poles = [[-3, 2], -5, -5]\nobserver_poles = [-30, [-20, 4], -30]\n",
+     [[-3.0, 2.0], -5.0, -5.0], [-30.0, [-20.0, 4.0], -30.0]),
+    ("Kc = [16, 32, 24, 8]\nLo = [80, 2400, 32000, 160000]\n",      # (s + 2)^4, (s + 20)^4
+     [-2.0] * 4, [-20.0] * 4),
+], ids=["repeated", "pairs", "gains"])
+def test_check_prints_repeated_poles_as_reals(write_config, capsys, gains, controller, observer):
+    """Poles as the config gives them; of gains, the roots with a repeated root as its value."""
+    path = write_config((EXAMPLES / "flexible_joint.toml").read_text(), replace={FJ_POLES: gains})
+    channel = pipeline.describe(pipeline.load(path))["channels"][0]
+    assert channel["controller_poles"] == controller
+    assert channel["observer_poles"] == observer
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert f"controller poles {controller}" in out and f"observer poles {observer}" in out
+
+
+def test_check_text_prints_the_discrete_observer(capsys):
+    """docs/design.md: check prints Ad and Bd, the exact ZOH of the observer (27), as --json has them."""
+    assert main(["check", str(EXAMPLES / "patrol_robot.toml")]) == 0
+    out = capsys.readouterr().out
+    channel = pipeline.describe(pipeline.load(EXAMPLES / "patrol_robot.toml"))["channels"][0]
+    with np.printoptions(precision=5, suppress=True, linewidth=100):      # the CLI's
+        ad = str(np.array(channel["observer_Ad"])).replace("\n", "\n       ")
+        bd = str(np.array(channel["observer_Bd"]))
+    assert f"  Ad = {ad}\n" in out and f"  Bd = {bd}   observer" in out
+    assert out.index("Po = ") < out.index("Ad = ") < out.index("Bd = ") < out.index("surrogate")
