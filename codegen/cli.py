@@ -1,14 +1,14 @@
 """The ``it3gen`` command line: arguments in, :mod:`codegen.pipeline` called, results printed.
 
 Exit codes: 0 success, 1 a run failed (divergence, a tolerance exceeded, a
-board or emulator that failed), 2 usage or config error. Errors are one line
-on stderr, never a traceback.
+board or emulator that failed, C that gcc refuses), 2 usage or config error.
+Errors are one line on stderr (gcc's diagnostics, indented, below it), never
+a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -19,7 +19,7 @@ from hil.harness import BoardError
 
 from . import pipeline
 from .fls import KINDS as FLS_KINDS
-from .errors import ConfigError, RunFailed, config_file
+from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, write_json
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 
@@ -63,16 +63,18 @@ def _print_design(d: dict) -> None:
         print(f"\nchannel {ch['name']} (order {ch['order']}, output {ch['output']}, input {ch['input']})")
         print(f"  Kc = {np.array(ch['Kc'])}   controller poles {ch['controller_poles']}")
         print(f"  Lo = {np.array(ch['Lo'])}   observer poles {ch['observer_poles']}")
-        for key in ("Pc", "Po"):
+        for key, name in (("Pc", "Pc"), ("Po", "Po"), ("observer_Ad", "Ad"), ("observer_Bd", "Bd")):
             rows = str(np.array(ch[key])).replace("\n", "\n       ")
-            print(f"  {key} = {rows}")
+            note = f"   observer ê <- Ad ê + Bd e1 over ts = {d['ts']:g} s (exact ZOH)" if name == "Bd" else ""
+            print(f"  {name} = {rows}{note}")
         b = f"b = {ch['b']:g} known" if ch["b"] is not None else f"b estimated, sign {'+' if ch['b_sign'] > 0 else '-'}"
         print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  {b}, b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
         if "model_b_x0" in ch:
             print(f"  model at x0: b(x0) = {ch['model_b_x0']:.6g}, a(x0) = {ch['model_a_x0']:.6g}")
     for f in d["fls"]:
-        print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {len(f['inputs'])} inputs, sets {f['sets']}, "
-              f"{f['rules']} rules (at most {f['max_active_rules']} fire), {f['parameters']} parameters")
+        print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {counted(len(f['inputs']), 'input')}, "
+              f"sets {f['sets']}, {counted(f['rules'], 'rule')} (at most {f['max_active_rules']} fire), "
+              f"{counted(f['parameters'], 'parameter')}")
         for inp in f["inputs"]:
             print(f"  input {inp['signal']} / {inp['scale']:g}")
 
@@ -176,8 +178,8 @@ def cmd_generate(args) -> int:
     plan, layout = generated.plan, generated.layout
     for ch in plan.channels:
         for f in ch.fls:
-            print(f"FLS {f.label}: {f.n_rules} rules, at most {f.max_active} evaluated per step "
-                  f"({plan.fls_eval}), {f.theta.count} consequents")
+            print(f"FLS {f.label}: {counted(f.n_rules, 'rule')}, at most {f.max_active} evaluated per step "
+                  f"({plan.fls_eval}), {counted(f.theta.count, 'consequent')}")
     print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json "
           f"({options.numeric} point, prefix {options.prefix}, learned-parameter image {layout['export_bytes']} bytes)")
     if args.report:
@@ -236,11 +238,11 @@ def cmd_hil(args) -> int:
     out = Path(args.out)
     done = pipeline.hil(config, out, options, _codegen_options(args))
     s = done.summary
-    print(f"hil {config.source} on {s['target']} ({s['mode']}): {s['frames']} frames, "
-          f"{s['crc_errors']} CRC errors, {s['timeouts']} timeouts, "
+    print(f"hil {config.source} on {s['target']} ({s['mode']}): {counted(s['frames'], 'frame')}, "
+          f"{counted(s['crc_errors'], 'CRC error')}, {counted(s['timeouts'], 'timeout')}, "
           f"max latency {s['max_latency_ms']:.2f} ms, closed_loop_rms_rel_diff "
           f"{s['closed_loop_rms_rel_diff']:.3g}"
-          + (f", {s['deadline_misses']} deadline misses" if args.realtime else ""))
+          + (f", {counted(s['deadline_misses'], 'deadline miss', 'deadline misses')}" if args.realtime else ""))
     print(f"wrote {out}/hil.json, trace.csv, serial.log and plots")
     _warn(s["metrics"]["warnings"])
     if done.result.diverged:
@@ -325,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="it3gen", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("check", help="print the derived design (gains, Pc, Po, FLS)")
+    p = sub.add_parser("check", help="print the derived design (gains, poles, Pc, Po, the discrete observer, FLS)")
     _add_config(p)
     p.add_argument("--json", action="store_true", help="print the design as JSON")
     p.add_argument("--fls", choices=FLS_KINDS, help="override the kind of every FLS")

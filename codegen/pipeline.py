@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from .compiler import check_compiles
 from .config import Config, load_config
 from .controller import Controller
 from .design import design
@@ -151,13 +152,13 @@ def _matrix(a: np.ndarray) -> list:
     return np.round(np.asarray(a, dtype=float), 10).tolist()
 
 
-def _poles(values: np.ndarray) -> list:
-    """Poles as numbers, or [re, im] pairs; repeated real roots lose their rounding noise."""
+def _poles(values: list[complex]) -> list:
+    """Poles as numbers, a conjugate pair once as [re, im] with im > 0 (design.py keeps repeated roots exact)."""
     out = []
     for v in values:
-        if abs(v.imag) <= 1e-6 * max(1.0, abs(v)):
+        if v.imag == 0:
             out.append(float(f"{v.real:.10g}"))
-        else:
+        elif v.imag > 0:
             out.append([float(f"{v.real:.10g}"), float(f"{v.imag:.10g}")])
     return out
 
@@ -194,8 +195,8 @@ def table1(config: Config, duration: float | None = None, seed: int | None = Non
     for label, get in rows:
         lines.append(f"| {label} | " + " | ".join(f"{get(results[k]):.5g}" for k in FLS_KINDS) + " |")
     approximators = runs["type3"].scenario.controller.fls_a + runs["type3"].scenario.controller.fls_b
-    sets = max(max(a.fls.n_sets) for a in approximators if a is not None)
-    lines.append("| No. of MFs per input | " + " | ".join(str(sets) for _ in FLS_KINDS) + " |")
+    sets = ", ".join(str(p) for p in sorted({p for a in approximators if a is not None for p in a.fls.n_sets}))
+    lines.append("| No. of MFs per input | " + " | ".join(sets for _ in FLS_KINDS) + " |")
     diverged = [k for k in FLS_KINDS if "diverged" in results[k]]
     if diverged:
         lines.append("")
@@ -222,16 +223,19 @@ class Generated:
 
 def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
              extra_files: Callable[[dict], dict[str, str]] | None = None) -> Generated:
-    """Plan, render and write the C of a design into ``out`` (replaced atomically).
+    """Plan, render, compile-check and write the C of a design into ``out`` (replaced atomically).
 
     The formats come from the design's own scenario (its full duration), never
     from a shorter run, so the C does not depend on ``--duration``; that run
-    is cached (:mod:`codegen.profile`). ``extra_files(layout)`` adds files (the
-    firmware glue) to the same atomic write.
+    is cached (:mod:`codegen.profile`). The controller's C must compile
+    with the strict flags (:func:`codegen.compiler.check_compiles`), else
+    RunFailed with gcc's message and ``out`` untouched. ``extra_files(layout)``
+    adds files (the firmware glue) to the same atomic write.
     """
     plan = build_plan(build_scenario(config), options.prefix, options.numeric, options.headroom,
                       fls_eval=options.fls_eval, progress=options.progress)
     files = render(plan)
+    check_compiles(files, f"{plan.prefix}_controller.c")
     layout = json.loads(files["layout.json"])
     if extra_files is not None:
         files.update(extra_files(layout))
