@@ -466,9 +466,9 @@ def _orders(tables: list[Table], plant: PlantConfig | None) -> list[int]:
         ch = plant.channels[i]
         given = t.get("order", at_least(1), None)
         if given is not None and given != ch.order:
-            raise ConfigError(t.key("order"), f"output {ch.output!r} has relative degree {ch.order} with respect "
-                                              f"to input {ch.input!r} (input {ch.input!r} first appears in "
-                                              f"y^({ch.order})), got {given}")
+            raise ConfigError(t.key("order"), f"the model gives order {ch.order}: input {ch.input!r} first appears in "
+                                              f"derivative {ch.order} of output {ch.output!r} (its relative degree); "
+                                              f"got {given} (leave order out to take the model's)")
         orders.append(ch.order)
     return orders
 

@@ -109,8 +109,8 @@ def test_every_listed_function_parses():
 def test_wrong_order_names_the_degree_and_the_input():
     err = config_error(MOTOR.replace('input = "volt"', 'input = "volt"\norder = 2'))
     assert err.key == "channel[0].order"
-    assert err.message == ("output 'theta' has relative degree 3 with respect to input 'volt' "
-                           "(input 'volt' first appears in y^(3)), got 2")
+    assert err.message == ("the model gives order 3: input 'volt' first appears in derivative 3 of output 'theta' "
+                           "(its relative degree); got 2 (leave order out to take the model's)")
 
 
 def test_input_that_never_appears():
