@@ -39,7 +39,7 @@ def _fail(message: str) -> int:
 
 def _codegen_options(args, **overrides) -> CodegenOptions:
     fields = {"numeric": args.numeric, "prefix": args.prefix, "headroom": args.headroom,
-              "fls_eval": args.fls_eval, "progress": not args.quiet}
+              "fls_eval": args.fls_eval, "profile_from": args.profile_from, "progress": not args.quiet}
     return CodegenOptions(**{**fields, **overrides})
 
 
@@ -172,6 +172,10 @@ def _print_report(report: list[dict]) -> None:
               f"| {r['worst_case_error']:.3g} |")
 
 
+_RANGE_ORIGINS = {"profiled": "the closed loop against the plant", "log": "the log {log} (open loop)",
+                  "config": "[channel.ranges]"}
+
+
 def cmd_generate(args) -> int:
     options = _codegen_options(args)
     generated = pipeline.generate(_load(args), Path(args.out), options)
@@ -182,6 +186,10 @@ def cmd_generate(args) -> int:
                   f"({plan.fls_eval}), {counted(f.theta.count, 'consequent')}")
     print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json "
           f"({options.numeric} point, prefix {options.prefix}, learned-parameter image {layout['export_bytes']} bytes)")
+    origins = [o for o in _RANGE_ORIGINS if o in {row["origin"] for row in plan.report()}]
+    if origins:
+        sources = ", ".join(_RANGE_ORIGINS[o].format(log=plan.ranges.log) for o in origins)
+        print(f"signal ranges from {sources}, times the headroom {plan.headroom:g}")
     if args.report:
         _print_report(plan.report())
     return 0
@@ -193,18 +201,20 @@ def cmd_verify(args) -> int:
     summary = pipeline.verify(config, out, _codegen_options(args), args.duration)
     tol = summary["tolerances"]
     mode = "fixed point" if summary["numeric"] == "fixed" else "single-precision float"
-    print(f"verify {config.source}: {mode}, {summary['fls_eval']} FLS, T = {summary['T']:g} s, "
-          f"state {summary['state_bytes']} bytes")
+    print(f"verify {config.source}: {mode}, {summary['fls_eval']} FLS, open loop on {summary['open_loop_on']} "
+          f"(T = {summary['T']:g} s), state {summary['state_bytes']} bytes")
     print("| check | measured | tolerance |")
     print("|---|---|---|")
     print(f"| u_max_err_rel (open loop) | {summary['u_max_err_rel']:.3g} | {tol['u_max_err_rel']:g} |")
-    print(f"| closed_loop_rms_rel_diff | {summary['closed_loop_rms_rel_diff']:.3g} | "
-          f"{tol['closed_loop_rms_rel_diff']:g} |")
+    closed = summary["closed_loop"]
+    skipped = "skipped" in closed
+    measured = f"skipped: {closed['skipped']}" if skipped else f"{summary['closed_loop_rms_rel_diff']:.3g}"
+    print(f"| closed_loop_rms_rel_diff | {measured} | {tol['closed_loop_rms_rel_diff']:g} |")
     print(f"| overflow_count | {summary['overflow_count']} | {tol['overflow_count']} |")
     t = summary["timing"]
     print(f"host time per step: C {t['c_us_per_step']:.3g} us, Python reference {t['python_us_per_step']:.3g} us "
           f"(ratio {t['python_over_c']:.0f})")
-    print(f"wrote {out}/verify.json, verify_open_loop.png, verify_closed_loop.png")
+    print(f"wrote {out}/verify.json, verify_open_loop.png" + ("" if skipped else ", verify_closed_loop.png"))
     if not summary["passed"]:
         return _fail("verification failed: a tolerance is exceeded")
     return 0
@@ -301,7 +311,10 @@ def _add_codegen_options(p: argparse.ArgumentParser) -> None:
                    help="fixed point (default) or single-precision float")
     p.add_argument("--prefix", default="ctl", help="symbol and file prefix (default ctl)")
     p.add_argument("--headroom", type=float, default=CodegenOptions.headroom,
-                   help="factor over the profiled range of each signal (default 4)")
+                   help="factor over the profiled, logged or given range of each signal (default 4)")
+    p.add_argument("--profile-from", type=Path, metavar="LOG.csv",
+                   help="signal ranges from this log (columns t, y[<channel>], optional r[<channel>]; any "
+                        "trace.csv) replayed open loop, not from the plant")
     p.add_argument("--fls-eval", choices=pipeline.FLS_EVALS, default="sparse",
                    help="evaluate only the firing rules (default) or every rule")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

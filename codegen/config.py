@@ -29,6 +29,7 @@ from .errors import ConfigError, config_file, counted
 from .fls import DEFAULT_SIGMA, IT3FLS
 from .plant_model import ChannelDynamics, PlantModel, PlantModelError, channel_dynamics
 from .plants import PLANT_MODELS, Disturbance, read_disturbance
+from .profile import signal_names
 from .reference import ConstantReference, Reference, read_reference
 from .validate import (Table, as_given, at_least, boolean, choice, is_real, non_negative, number,
                        positive, range_pair, square_matrix, string, vector)
@@ -124,6 +125,7 @@ class ChannelConfig:
     compensator: CompensatorConfig
     reference: Reference
     key: str
+    ranges: dict[str, tuple[float, float]] = field(default_factory=dict)   # [channel.ranges], by signal
 
 
 @dataclass
@@ -375,9 +377,20 @@ def _read_channel(table: Table, index: int, names: list[str], orders: list[int])
         compensator=_read_compensator(table.section("compensator")),
         reference=reference,
         key=table.path,
+        ranges=_read_ranges(table.section("ranges"), n),
     )
     table.finish()
     return channel
+
+
+def _read_ranges(table: Table, order: int) -> dict[str, tuple[float, float]]:
+    """``[channel.ranges]``: a ``[low, high]`` (or ``L`` for ``[-L, L]``) per signal of the step, by its
+    name in :func:`codegen.profile.signal_names` (docs/fixed-point.md, "Ranges")."""
+    known = signal_names(order)
+    for name in table.names():
+        if name not in known:
+            raise ConfigError(table.key(name), f"unknown signal; the signals are {', '.join(known)}")
+    return {name: table.get(name, range_pair) for name in table.names()}
 
 
 def _state_vector(names: list[str]) -> Callable[[Any, str], list[float]]:

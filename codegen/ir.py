@@ -1,6 +1,6 @@
 """The numeric plan: the step function as typed operations on signals with fixed-point formats.
 
-:mod:`codegen.lower` builds a :class:`Plan` from a scenario; :mod:`codegen.emit`
+:mod:`codegen.lower` builds a :class:`Plan` from a controller; :mod:`codegen.emit`
 turns each operation into C; :mod:`codegen.render` lays the plan out in the
 templates. Everything here is immutable once built, and every numeric
 decision (formats, shifts, table contents, the split of accumulators into
@@ -15,10 +15,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping, Union
+from typing import TYPE_CHECKING, Mapping, Union
 
 from .c_runtime import EXT_BITS
 from .qformat import format_name, q_wide
+
+if TYPE_CHECKING:
+    from .ranges import SignalRanges
 
 
 @dataclass(frozen=True)
@@ -28,8 +31,8 @@ class Signal:
     c_name: str               # the C expression naming it (local variable, input or state field)
     range: float              # |value| the format is sized for (headroom included)
     frac: int
-    origin: str               # "declared", "profiled" or "unit"
-    profiled: float | None = None
+    origin: str               # "declared", "unit", or where its max |value| came from (codegen.ranges)
+    profiled: float | None = None   # the max |value| it is sized by: profiled, from a log or given
     error: float = 0.0        # worst-case error of the operation producing it
 
     @property
@@ -325,7 +328,7 @@ class Plan:
     ts: float
     headroom: float
     channels: tuple[ChannelPlan, ...]
-    profiled: Mapping[str, float]
+    ranges: SignalRanges            # the measured or given ranges the signals are sized by
 
     @property
     def fixed(self) -> bool:

@@ -1,13 +1,14 @@
-"""Lowering: the controller of a scenario as a numeric plan (:mod:`codegen.ir`).
+"""Lowering: the controller as a numeric plan (:mod:`codegen.ir`).
 
 :func:`build_plan` follows :meth:`codegen.controller.Controller.step` line by
 line and turns every value into a :class:`~codegen.ir.Signal` with a format
 and every computation into an operation. A format comes from the signal's
 declared range where one exists (projection boxes, control limits, clamps)
-or from its profiled maximum (:mod:`codegen.profile`) times the headroom; a
-signal that cannot fit its range in 32 bits is refused (ConfigError naming
-the channel and the signal). Each operation's worst-case error comes from
-:mod:`codegen.bounds`.
+or from its measured or given maximum (:mod:`codegen.ranges`: profiled
+against the plant, from a log, or from the config) times the headroom; a
+signal without either, or that cannot fit its range in 32 bits, is refused
+(ConfigError naming the channel and the signal). Each operation's
+worst-case error comes from :mod:`codegen.bounds`.
 
 Arithmetic conventions (docs/fixed-point.md):
 
@@ -31,14 +32,14 @@ import numpy as np
 
 from . import bounds
 from .c_runtime import EXT_BITS, MF_BITS, TANH_ERROR_BOUND, TANH_MAX, TANH_X_FRAC, UNIT_FRAC, WEIGHT_FRAC
-from .controller import Approximator
+from .controller import Approximator, Controller
 from .emit import param
 from .errors import ConfigError
 from .ir import (Abs, AccAdd, AccPlan, AddConst, ChannelPlan, Clamp, FLSEval, FLSInput, FLSPlan, FLSUpdate,
                  LinComb, Load, Mul, MulClamp, Plan, ProductTerm, Recip, ShiftTerm, Signal, Store, Tanh,
                  frozen_mapping)
-from .profile import profile
 from .qformat import accumulator_frac, const_bits, frac_bits, power_of_two, q_literal
+from .ranges import SignalRanges
 
 DEFAULT_HEADROOM = 4.0
 LEVEL_HEADROOM = 8            # each level's contribution to zeta (Q0.32) is shifted right by this
@@ -48,7 +49,7 @@ LEVEL_HEADROOM = 8            # each level's contribution to zeta (Q0.32) is shi
 class _Context:
     """What every channel's lowering shares."""
     prefix: str
-    profiled: dict[str, float]
+    ranges: SignalRanges
     headroom: float
     ts: float
     fls_eval: str
@@ -71,34 +72,36 @@ class _Format:
 class _ChannelBuilder:
     """Signals and operations of one channel, in the order of Controller.step."""
 
-    def __init__(self, context: _Context, scenario, c: int, ref_offset: int):
+    def __init__(self, context: _Context, controller: Controller, c: int, ref_offset: int):
         self.context = context
-        self.scenario = scenario
+        self.controller = controller
         self.c = c
-        self.cfg = scenario.config.channels[c]
-        self.des = scenario.designs[c]
+        self.cfg = controller.config.channels[c]
+        self.des = controller.designs[c]
         self.ref_offset = ref_offset
         self.key = self.cfg.key
         self.signals: dict[str, Signal] = {}
         self.ops: list = []
+        self.unranged: list[str] = []      # signals with neither a declared nor a measured or given range
 
     # -- formats and operations --------------------------------------------
     def fmt(self, name: str, c_name: str | None = None, declared: float | None = None, unit: bool = False,
             floor: float = 1e-6) -> _Format:
-        """The format of signal ``name``: unit (Q1.30), declared range, or profiled range x headroom."""
+        """The format of signal ``name``: unit (Q1.30), declared range, or measured/given range x headroom."""
         full = f"c{self.c}_{name}"
-        prof = self.context.profiled.get(full)
+        prof = self.context.ranges.values.get(full)
         if unit:
             rng, frac, origin = 1.0, UNIT_FRAC, "unit"
         elif declared is not None:
             rng, origin = declared, "declared"
             frac = frac_bits(rng, f"{self.key}: signal {name}")
         else:
-            if prof is None:
-                raise ConfigError(self.key, f"signal {name} was not profiled")
+            if prof is None:             # build_plan refuses the plan, naming every such signal
+                self.unranged.append(name)
+                return _Format(full, c_name or f"v_c{self.c}_{name}", 1.0, UNIT_FRAC, "none", None)
             headroom = self.context.headroom
-            rng, origin = max(prof, floor) * headroom, "profiled"
-            frac = frac_bits(rng, f"{self.key}: signal {name} (profiled {prof:.4g}, headroom {headroom:g})")
+            rng, origin = max(prof, floor) * headroom, self.context.ranges.origins[full]
+            frac = frac_bits(rng, f"{self.key}: signal {name} ({origin} {prof:.4g}, headroom {headroom:g})")
         return _Format(full, c_name or f"v_c{self.c}_{name}", rng, frac, origin, prof)
 
     def _record(self, signal: Signal) -> Signal:
@@ -194,8 +197,8 @@ class _ChannelBuilder:
                          f"s = {des.surrogate_gain:.6g} e~1, surrogate of e~^T Po Pi")
 
         # IT3FLS approximations (18); theta_a's update (36) is fused into the evaluation, gain ts gamma_a s
-        approx_a = self.scenario.controller.fls_a[c]
-        approx_b = self.scenario.controller.fls_b[c]
+        approx_a = self.controller.fls_a[c]
+        approx_b = self.controller.fls_b[c]
         gain_theta_a_fmt, shift_a = None, 0
         if ad.gamma_theta_a > 0:
             theta_frac = _theta_frac(approx_a)
@@ -427,23 +430,30 @@ def check_two_adjacent(fls, key: str) -> None:
                                           "the C FLS needs at most two adjacent sets firing")
 
 
-def build_plan(scenario, prefix: str, numeric: str = "fixed", headroom: float = DEFAULT_HEADROOM,
-               profiled: dict[str, float] | None = None, fls_eval: str = "sparse", progress: bool = False) -> Plan:
-    """The numeric plan of a scenario's controller (profiling it, or with the ranges ``profiled``)."""
-    cfg = scenario.config
+def build_plan(controller: Controller, ranges: SignalRanges, prefix: str, numeric: str = "fixed",
+               headroom: float = DEFAULT_HEADROOM, fls_eval: str = "sparse") -> Plan:
+    """The numeric plan of a controller, its signals sized by ``ranges`` (:func:`codegen.ranges.signal_ranges`)."""
+    cfg = controller.config
     for ch in cfg.channels:
         if ch.adaptation.bound != "projection":
             raise ConfigError(f"{ch.key}.adaptation.bound", "the C generator supports bound = \"projection\" only")
-    if profiled is None:
-        profiled = profile(scenario, progress)
-    context = _Context(prefix, dict(profiled), headroom, cfg.ts, fls_eval)
+    context = _Context(prefix, ranges, headroom, cfg.ts, fls_eval)
     builders, offset = [], 0
     for c, ch in enumerate(cfg.channels):
-        builders.append(_ChannelBuilder(context, scenario, c, offset))
+        builders.append(_ChannelBuilder(context, controller, c, offset))
         offset += ch.order + 1
-    approximators = [a for a in scenario.controller.fls_a + scenario.controller.fls_b if a is not None]
+    approximators = [a for a in controller.fls_a + controller.fls_b if a is not None]
     read = {(inp.channel, inp.state) for a in approximators for inp in a.inputs if inp.source == "state"}
     for c, b in enumerate(builders):   # every channel's x̂ and u⁻ exist before any FLS runs
         b.build_measurements({j for ch, j in read if ch == c})
     channels = tuple(b.build_control(builders) for b in builders)
-    return Plan(cfg.source, prefix, numeric, fls_eval, cfg.ts, headroom, channels, frozen_mapping(profiled))
+    unranged = {b.key: list(dict.fromkeys(b.unranged)) for b in builders if b.unranged}
+    if unranged:
+        first, *others = unranged
+        missing = "; ".join([", ".join(unranged[first])] + [f"{key}.ranges: {', '.join(unranged[key])}"
+                                                            for key in others])
+        raise ConfigError(f"{first}.ranges",
+                          f"no [plant] to profile the signals and no range given for {missing}; give a log of "
+                          "the robot (--profile-from LOG.csv) or the [low, high] of each in [channel.ranges] "
+                          "(docs/fixed-point.md)")
+    return Plan(cfg.source, prefix, numeric, fls_eval, cfg.ts, headroom, channels, ranges)

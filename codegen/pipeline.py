@@ -36,8 +36,10 @@ from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
 from .fileio import write_directory, write_json
 from .ir import Plan
+from .logs import read_log
 from .lower import DEFAULT_HEADROOM, build_plan
 from .plants import Plant
+from .ranges import signal_ranges
 from .render import check_prefix, render
 from .simulate import (SimResult, build_scenario, metrics, record_measurements, rms_rel_diff, run,
                        write_outputs)
@@ -56,11 +58,12 @@ load = load_config
 
 @dataclass(frozen=True)
 class CodegenOptions:
-    """How the C is generated (``--numeric``, ``--prefix``, ``--headroom``, ``--fls-eval``)."""
+    """How the C is generated (``--numeric``, ``--prefix``, ``--headroom``, ``--fls-eval``, ``--profile-from``)."""
     numeric: str = "fixed"
     prefix: str = "ctl"
     headroom: float = DEFAULT_HEADROOM
     fls_eval: str = "sparse"
+    profile_from: Path | None = None        # a log (codegen.logs) the ranges come from, not the plant
     progress: bool = False
 
     def __post_init__(self):
@@ -225,15 +228,18 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
              extra_files: Callable[[dict], dict[str, str]] | None = None) -> Generated:
     """Plan, render, compile-check and write the C of a design into ``out`` (replaced atomically).
 
-    The formats come from the design's own scenario (its full duration), never
-    from a shorter run, so the C does not depend on ``--duration``; that run
-    is cached (:mod:`codegen.profile`). The controller's C must compile
-    with the strict flags (:func:`codegen.compiler.check_compiles`), else
-    RunFailed with gcc's message and ``out`` untouched. ``extra_files(layout)``
-    adds files (the firmware glue) to the same atomic write.
+    The formats come from the log ``options.profile_from`` replayed open loop,
+    else from the design's own scenario against its plant (its full duration,
+    never a shorter run, so the C does not depend on ``--duration``; that run
+    is cached), with the config's ``[channel.ranges]`` over either
+    (:mod:`codegen.ranges`). The controller's C must compile with the strict
+    flags (:func:`codegen.compiler.check_compiles`), else RunFailed with gcc's
+    message and ``out`` untouched. ``extra_files(layout)`` adds files (the
+    firmware glue) to the same atomic write.
     """
-    plan = build_plan(build_scenario(config), options.prefix, options.numeric, options.headroom,
-                      fls_eval=options.fls_eval, progress=options.progress)
+    controller = Controller(config, design(config))
+    ranges = signal_ranges(config, controller, options.profile_from, options.progress)
+    plan = build_plan(controller, ranges, options.prefix, options.numeric, options.headroom, options.fls_eval)
     files = render(plan)
     check_compiles(files, f"{plan.prefix}_controller.c")
     layout = json.loads(files["layout.json"])
@@ -246,11 +252,17 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
 def verify(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
            duration: float | None = None) -> dict:
     """Generate the C into ``out/generated``, compile it on the host and compare it with the float
-    reference over ``duration`` (open and closed loop); verify.json and the plots in ``out``."""
+    reference: open loop on the log ``options.profile_from`` (all of it), else on the float closed loop
+    over ``duration``; closed loop against the plant over ``duration`` when the config has one (else
+    skipped, and verify.json says so). verify.json and the plots in ``out``."""
     from .verify import verify as compare
+    if config.plant is None and options.profile_from is None:
+        raise ConfigError("plant", "verify compares the C with the float reference against the plant or on a "
+                                   "log: the config has no [plant]; give --profile-from LOG.csv")
     generated = generate(config, Path(out) / "generated", options)
-    scenario = build_scenario(config, duration=duration)
-    return compare(scenario, generated.out, Path(out), generated.layout, progress=options.progress)
+    log = None if options.profile_from is None else read_log(options.profile_from, config)
+    scenario = None if config.plant is None else build_scenario(config, duration=duration)
+    return compare(config, generated.out, Path(out), generated.layout, scenario, log, progress=options.progress)
 
 
 # ---------------------------------------------------------------- firmware
@@ -260,8 +272,8 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
           bench: bool = False, recorded: list | None = None) -> dict:
     """Generate and build a firmware image into ``out/gen`` and ``out/build``; build.json says what was built.
 
-    A bench image replays measurements of the float closed loop: ``recorded``
-    (simulate.record_measurements), else recorded here. An AVR image whose fast
+    A bench image replays measurements: ``recorded`` (per step ``(y, refs)``), else
+    :func:`bench_measurements`. An AVR image whose fast
     form overflows the flash is rebuilt with the products not inlined
     (``<P>_SMALL_CODE``). Raises DoesNotFit when the image exceeds the target.
     """
@@ -271,7 +283,7 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
         raise ConfigError("--target", f"must be one of {', '.join(TARGETS)}, got {target!r}")
     spec = TARGETS[target]
     if bench and recorded is None:
-        recorded = record_measurements(build_scenario(config))[1]
+        recorded = bench_measurements(config, options)
     generated = generate(config, out / "gen", options,
                          extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay) if bench else None))
     layout = generated.layout
@@ -298,6 +310,16 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     write_json(out / "build.json", image)
     check_fit(spec, size)
     return {**image, "layout": layout}
+
+
+def bench_measurements(config: Config, options: CodegenOptions) -> list:
+    """What a bench image replays: the log ``options.profile_from``, else the float closed loop against the plant."""
+    if options.profile_from is not None:
+        return read_log(options.profile_from, config).measurements()
+    if config.plant is None:
+        raise ConfigError("plant", "a bench image replays the measurements of the plant or of a log: the config "
+                                   "has no [plant]; give --profile-from LOG.csv")
+    return record_measurements(build_scenario(config))[1]
 
 
 def flash_command(build_dir: Path, programmer: str | None = None, port: str | None = None) -> list[str]:
@@ -401,8 +423,8 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
           on_variant: Callable[[str, dict], None] | None = None) -> dict:
     """Cost of one step on the emulated MCU, fixed beside float and sparse beside dense; bench.json in ``out``.
 
-    Each variant's BENCH image replays the same recorded measurements of the
-    float closed loop; ``on_variant(name, entry)`` is called as each finishes.
+    Each variant's BENCH image replays the same measurements (:func:`bench_measurements`);
+    ``on_variant(name, entry)`` is called as each finishes.
     The product (the fixed-point sparse protocol image) gives flash, RAM and stack.
     """
     from hil.bench import UNITS, run_bench_image, summarize
@@ -412,7 +434,7 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
     if target not in UNITS:
         raise ConfigError("--target", f"must be one of {', '.join(UNITS)}, got {target!r}")
     out = Path(out)
-    recorded = record_measurements(build_scenario(config))[1]
+    recorded = bench_measurements(config, options)
     results = {}
     for name, (numeric, fls_eval) in BENCH_VARIANTS.items():
         entry = {"numeric": numeric, "fls_eval": fls_eval}

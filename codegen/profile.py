@@ -1,12 +1,15 @@
-"""Profiling: the range of every signal of the step over the design's closed-loop scenario.
+"""Profiling: the range of every signal of the step, over the design's closed loop or a log.
 
 The planner sizes a signal that has no declared range (no projection box,
-no control limit) by the largest |value| the float reference takes in the
-config's own scenario (full duration, its seed), times a headroom. That run
-is the slow part of code generation, so its result is cached on disk under
-a key of everything it depends on: the config's contents, a Python plant
-file's contents and it3gen's own source. ``IT3GEN_CACHE_DIR`` sets the cache directory (default
-``~/.cache/it3gen``); a cache that cannot be read or written is skipped.
+no control limit) by the largest |value| the float reference takes, times a
+headroom (:mod:`codegen.ranges`): in the config's own scenario against its
+plant (:func:`profile`: full duration, its seed), or with the measurements
+of a log, open loop (:func:`profile_log`). The closed loop is the slow part
+of code generation, so its result is cached on disk under a key of
+everything it depends on: the config's contents, a Python plant file's
+contents and it3gen's own source. ``IT3GEN_CACHE_DIR`` sets the cache
+directory (default ``~/.cache/it3gen``); a cache that cannot be read or
+written is skipped.
 """
 
 from __future__ import annotations
@@ -19,10 +22,9 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-import numpy as np
-
 from .errors import ConfigError
 from .fileio import write_json
+from .progress import Progress
 
 
 class Profile:
@@ -36,8 +38,8 @@ class Profile:
     def __init__(self):
         self.max: dict[str, float] = {}
 
-    def _see(self, name: str, value) -> None:
-        v = float(np.max(np.abs(value)))
+    def _see(self, name: str, value: float) -> None:
+        v = abs(float(value))
         if math.isfinite(v) and v >= self.max.get(name, 0.0):
             self.max[name] = v
 
@@ -55,6 +57,13 @@ class Profile:
                 self._see(p + field.name, getattr(d, field.name))
 
 
+def signal_names(order: int) -> list[str]:
+    """The names of a channel's signals in a :class:`Profile` (its keys without ``c<c>_``)."""
+    from .controller import ChannelDiagnostics   # here: controller imports config, which reads ranges by these
+    return (["y"] + [f"r{j}" for j in range(order + 1)] + [f"ehat{j}" for j in range(order)]
+            + [f"xhat{j}" for j in range(order)] + [f.name for f in dataclasses.fields(ChannelDiagnostics)])
+
+
 def profile(scenario, progress: bool = False) -> dict[str, float]:
     """Max |value| of each signal over the scenario (float reference), from the cache when it has them."""
     path = _cache_path(scenario)
@@ -67,6 +76,23 @@ def profile(scenario, progress: bool = False) -> dict[str, float]:
     if result.diverged:
         raise ConfigError("", f"the profiling run diverged: {result.diverged}")
     _write(path, prof.max)
+    return prof.max
+
+
+def profile_log(controller, log, progress: bool = False) -> dict[str, float]:
+    """Max |value| of each signal with the measurements of a log (:class:`codegen.logs.Log`) through
+    the float ``controller``, open loop: its controls drive nothing, its observer follows the log's y."""
+    prof = Profile()
+    state = controller.initial_state()
+    bar = Progress(log.rows, f"profile {Path(log.path).name}", enabled=progress)
+    for k, (y, refs) in enumerate(log.measurements()):
+        u, new_state, diags = controller.step(state, y, refs)
+        prof(k, y, refs, state, new_state, u, diags)
+        state = new_state
+        if k % 200 == 0:
+            bar.update(k)
+    bar.update(log.rows)
+    bar.close()
     return prof.max
 
 

@@ -118,5 +118,5 @@ def render(plan: Plan) -> dict[str, str]:
     ctx = context(plan, image)
     files = {out.format(prefix=plan.prefix): env.get_template(tpl).render(**ctx) for tpl, out in TEMPLATES.items()}
     files["layout.json"] = json_text(layout(plan, image, ctx["state_fields"])) + "\n"
-    files["plan.json"] = json_text({"headroom": plan.headroom, "signals": plan.report()}) + "\n"
+    files["plan.json"] = json_text({"headroom": plan.headroom, "log": plan.ranges.log, "signals": plan.report()}) + "\n"
     return files

@@ -3,11 +3,13 @@
 The generated C is compiled with gcc into a shared library with a small
 timing harness and loaded with ctypes. Two back-to-back tests:
 
-(a) open loop: the float reference's closed-loop measurements and references
-    are fed to both the C and the reference, and ``u`` and every internal
-    state (estimates, consequents, bounds) are compared at every step;
-(b) closed loop: the C drives the Python plant; its tracking-error RMS is
-    compared with the float closed loop's.
+(a) open loop: measurements and references, those of a log
+    (``--profile-from``) or else of the float reference's closed loop, are
+    fed to both the C and the reference, and ``u`` and every internal state
+    (estimates, consequents, bounds) are compared at every step;
+(b) closed loop, when the config has a plant: the C drives the Python
+    plant; its tracking-error RMS is compared with the float closed loop's.
+    Without a plant it is skipped, and verify.json says so.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import numpy as np
 from . import interface
 from .compiler import CompileError, gcc
 from .contract import ExternalChannelState, ExternalDiagnostics
+from .controller import Controller
+from .design import design
 from .fileio import write_json
 from .progress import Progress
 from .qformat import q_wide
@@ -220,20 +224,17 @@ class CController:
         return u, new, [ExternalDiagnostics() for _ in range(self.n)]
 
 
-def open_loop(scenario, clib: CLibrary, progress: bool) -> dict:
-    """(a): the float closed loop's measurements, as the C's interface carries them
-    (int32 formats or float32), through the reference and the C, step by step."""
-    from .simulate import record_measurements
-    ref_result, recorded = record_measurements(scenario, progress=progress)
-    ctrl = scenario.controller
+def open_loop(ctrl, measured: list, clib: CLibrary, progress: bool) -> dict:
+    """(a): the measurements ``measured`` (per step ``(y, refs)``), as the C's interface carries them
+    (int32 formats or float32), through the reference controller ``ctrl`` and the C, step by step."""
     ref_state = ctrl.initial_state()
     state = clib.new_state()
-    n = len(recorded)
+    n = len(measured)
     u_ref = np.zeros((n, len(ref_state)))
     u_c = np.zeros_like(u_ref)
     state_err, state_scale, env = {}, {}, {}
     bar = Progress(n, "verify open loop", enabled=progress)
-    for k, (y, refs) in enumerate(recorded):
+    for k, (y, refs) in enumerate(measured):
         y_q, refs_q = clib.quantize(y, refs)
         u_ref[k], ref_state, _ = ctrl.step(ref_state, y_q, refs_q)
         u_c[k] = clib.step(state, y_q, refs_q)
@@ -259,7 +260,7 @@ def open_loop(scenario, clib: CLibrary, progress: bool) -> dict:
         "state_max_err_rel": {k: state_err[k] / state_scale[k] if state_scale[k] > 0 else state_err[k]
                               for k in state_err},
         "overflow_count": clib.overflow_count(state),
-        "_u_err": u_err, "_env": env, "_t": ref_result.t[:n], "_ref_result": ref_result,
+        "_u_err": u_err, "_env": env, "_t": np.arange(n) * ctrl.ts,
     }
 
 
@@ -271,24 +272,24 @@ def closed_loop(scenario, clib: CLibrary, ref_result, progress: bool) -> dict:
     c_result = run(c_scenario, progress=progress, label="verify closed loop")
     ref_m, c_m = metrics(ref_result), metrics(c_result)
     return {
+        "T": c_result.steps * scenario.config.ts,
         "closed_loop_rms_rel_diff": rms_rel_diff(ref_result, c_result),
         "rms_e_reference": [float(v) for v in tracking_rms(ref_result)],
         "rms_e_c": [float(v) for v in tracking_rms(c_result)],
         "rms_e_tail_reference": ref_m["rms_e_tail"], "rms_e_tail_c": c_m["rms_e_tail"],
         "overflow_count": cctrl.clib.overflow_count(cctrl.state),
         "diverged": None if c_result.diverged is None else str(c_result.diverged),
-        "_c_result": c_result,
+        "_c_result": c_result, "_reference": ref_result,
     }
 
 
-def time_per_step(scenario, clib: CLibrary, record_y, record_refs) -> dict:
-    """Host seconds per step of the C (tight loop) and of the Python reference."""
+def time_per_step(ctrl, clib: CLibrary, record_y, record_refs) -> dict:
+    """Host seconds per step of the C (tight loop) and of the Python reference controller ``ctrl``."""
     state = clib.new_state()
     inp = clib.inputs(record_y, record_refs)
     out = clib.Outputs()
     n = 20000
     c_seconds = clib.lib.it3v_time_steps(ctypes.byref(state), ctypes.byref(inp), ctypes.byref(out), n) / n
-    ctrl = scenario.controller
     st = ctrl.initial_state()
     reps = 2000
     start = time.perf_counter()
@@ -299,43 +300,56 @@ def time_per_step(scenario, clib: CLibrary, record_y, record_refs) -> dict:
             "python_over_c": py_seconds / c_seconds if c_seconds > 0 else math.inf}
 
 
-def verify(scenario, gen_dir: Path, out_dir: Path, layout: dict, progress: bool = True) -> dict:
-    """Run both comparisons; write verify.json and the plots; return the summary."""
+def verify(config, gen_dir: Path, out_dir: Path, layout: dict, scenario=None, log=None,
+           progress: bool = True) -> dict:
+    """(a) on ``log`` (:class:`codegen.logs.Log`) if given, else on the closed loop of ``scenario``; (b) when
+    ``scenario`` (with the plant) is given, else skipped. Writes verify.json and the plots; returns the summary."""
+    from .simulate import record_measurements, run
     out_dir.mkdir(parents=True, exist_ok=True)
+    reference = Controller(config, design(config))
+    if log is not None:
+        ref_result, measured, source = None, log.measurements(), f"log {log.path}"
+    else:
+        (ref_result, measured), source = record_measurements(scenario, progress=progress), "the float closed loop"
     with tempfile.TemporaryDirectory(prefix="it3gen-verify-") as build:
         lib_path = compile_shared(gen_dir, Path(build), layout["prefix"])
         clib = CLibrary(lib_path, layout)
-        ol = open_loop(scenario, clib, progress)
-        cl = closed_loop(scenario, clib, ol["_ref_result"], progress)
-        mid = len(ol["_t"]) // 2
-        ref_res = ol["_ref_result"]
-        timing = time_per_step(scenario, clib, ref_res.y[mid], [r[mid] for r in scenario.references])
+        ol = open_loop(reference, measured, clib, progress)
+        cl = None
+        if scenario is not None:
+            if ref_result is None:                       # the open loop ran on the log
+                ref_result = run(scenario, progress=progress)
+            cl = closed_loop(scenario, clib, ref_result, progress)
+        timing = time_per_step(reference, clib, *measured[len(measured) // 2])
     numeric = layout["numeric"]
-    summary = {
-        "numeric": numeric, "fls_eval": layout["fls_eval"], "T": ol["steps"] * scenario.config.ts,
-        "ts": scenario.config.ts, "steps": ol["steps"],
-        "u_max_err_rel": ol["u_max_err_rel"],
-        "closed_loop_rms_rel_diff": cl["closed_loop_rms_rel_diff"],
-        "overflow_count": max(ol["overflow_count"], cl["overflow_count"]),
-        "open_loop": {k: v for k, v in ol.items() if not k.startswith("_")},
-        "closed_loop": {k: v for k, v in cl.items() if not k.startswith("_")},
-        "state_bytes": clib.state_bytes, "timing": timing,
-        "tolerances": TOLERANCES[numeric],
-    }
     tol = TOLERANCES[numeric]
+    summary = {
+        "numeric": numeric, "fls_eval": layout["fls_eval"], "T": ol["steps"] * config.ts,
+        "ts": config.ts, "steps": ol["steps"], "open_loop_on": source,
+        "u_max_err_rel": ol["u_max_err_rel"],
+        "closed_loop_rms_rel_diff": None if cl is None else cl["closed_loop_rms_rel_diff"],
+        "overflow_count": max(ol["overflow_count"], 0 if cl is None else cl["overflow_count"]),
+        "open_loop": {k: v for k, v in ol.items() if not k.startswith("_")},
+        "closed_loop": ({"skipped": "the config has no [plant]"} if cl is None
+                        else {k: v for k, v in cl.items() if not k.startswith("_")}),
+        "state_bytes": clib.state_bytes, "timing": timing,
+        "tolerances": tol,
+    }
     summary["passed"] = bool(summary["u_max_err_rel"] <= tol["u_max_err_rel"]
-                             and summary["closed_loop_rms_rel_diff"] <= tol["closed_loop_rms_rel_diff"]
+                             and (cl is None or cl["closed_loop_rms_rel_diff"] <= tol["closed_loop_rms_rel_diff"])
                              and summary["overflow_count"] <= tol["overflow_count"])
     write_json(out_dir / "verify.json", summary)
-    _plot(ol, cl, ref_res, scenario, out_dir, numeric)
+    names = [ch.name for ch in config.channels]
+    _plot_open_loop(ol, names, out_dir, numeric)
+    if cl is not None:
+        _plot_closed_loop(cl["_reference"], cl["_c_result"], names, out_dir, numeric)
     return summary
 
 
-def _plot(ol, cl, ref_res, scenario, out_dir: Path, numeric: str) -> None:
+def _plot_open_loop(ol, names: list[str], out_dir: Path, numeric: str) -> None:
     import matplotlib.pyplot as plt
 
     from .plots import save_png
-    names = [ch.name for ch in scenario.config.channels]
     t = ol["_t"]
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     floor = 1e-12
@@ -355,7 +369,12 @@ def _plot(ol, cl, ref_res, scenario, out_dir: Path, numeric: str) -> None:
         ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     save_png(fig, out_dir / "verify_open_loop.png")
-    c_res = cl["_c_result"]
+
+
+def _plot_closed_loop(ref_res, c_res, names: list[str], out_dir: Path, numeric: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from .plots import save_png
     n = c_res.steps
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.8 * len(names)), sharex=True, squeeze=False)
     for c, name in enumerate(names):

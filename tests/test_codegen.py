@@ -14,6 +14,7 @@ from codegen.config import load_config
 from codegen.fls import IT3FLS
 from codegen.fileio import write_directory
 from codegen.lower import build_plan
+from codegen.ranges import closed_loop_ranges
 from codegen.render import render
 from codegen.simulate import build_scenario
 from codegen import pipeline
@@ -33,7 +34,8 @@ def _generate(tmp, text, numeric="fixed", fls_eval="sparse", prefix="tc"):
     path = tmp / "design.toml"
     path.write_text(text)
     cfg = load_config(path)
-    plan = build_plan(build_scenario(cfg), prefix, numeric, fls_eval=fls_eval)
+    scenario = build_scenario(cfg)
+    plan = build_plan(scenario.controller, closed_loop_ranges(scenario), prefix, numeric, fls_eval=fls_eval)
     files = render(plan)
     write_directory(files, tmp / "gen")
     return cfg, plan, json.loads(files["layout.json"])
@@ -95,7 +97,8 @@ def generated_examples(tmp_path_factory):
         cfg = load_config(EXAMPLES / f"{name}.toml")
         for numeric in ("fixed", "float"):
             tmp = tmp_path_factory.mktemp(f"{name}_{numeric}")
-            plan = build_plan(build_scenario(cfg, duration=2.0), "rb", numeric)   # one profile run: cached
+            scenario = build_scenario(cfg, duration=2.0)
+            plan = build_plan(scenario.controller, closed_loop_ranges(scenario), "rb", numeric)   # one profile run: cached
             write_directory(render(plan), tmp / "gen")
             out[(name, numeric)] = tmp / "gen"
     return out
@@ -325,11 +328,11 @@ def test_what_a_design_does_not_use_is_no_warning(name, write_config, tmp_path):
     text, replace, expected = PARTIAL_DESIGNS[name]
     path = write_config(text, replace=replace)
     assert main(["generate", str(path), "--out", str(tmp_path / "gen"), "--quiet"]) == 0
-    cfg, profiled = load_config(path), None
+    scenario = build_scenario(load_config(path))
+    ranges = closed_loop_ranges(scenario)
     for numeric in ("fixed", "float"):
         for fls_eval in ("sparse", "dense"):
-            plan = build_plan(build_scenario(cfg), "tc", numeric, profiled=profiled, fls_eval=fls_eval)
-            profiled = plan.profiled
+            plan = build_plan(scenario.controller, ranges, "tc", numeric, fls_eval=fls_eval)
             for c, (formed, absent) in expected.items():
                 names = set(plan.channels[c].signals)
                 assert formed <= names and not absent & names, (c, sorted(names))

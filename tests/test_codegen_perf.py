@@ -14,6 +14,7 @@ from codegen.config import load_config
 from codegen.fls import IT3FLS
 from codegen.fileio import write_directory
 from codegen.lower import build_plan
+from codegen.ranges import closed_loop_ranges
 from codegen.render import render
 from codegen.simulate import build_scenario
 from codegen.compiler import CFLAGS
@@ -25,7 +26,7 @@ EPS = 2.0 ** -17        # half an LSB of the FLS's Q0.16 words
 
 
 def _generate(tmp, cfg, scenario, prefix):
-    plan = build_plan(scenario, prefix, "fixed")
+    plan = build_plan(scenario.controller, closed_loop_ranges(scenario), prefix, "fixed")
     files = render(plan)
     write_directory(files, tmp / "gen")
     return plan, json.loads(files["layout.json"])
@@ -143,7 +144,8 @@ def example2_bench_image(tmp_path_factory):
     from codegen.simulate import record_measurements
     tmp = tmp_path_factory.mktemp("bench-atmega328p")
     cfg = load_config(EXAMPLES / "flexible_joint.toml")
-    plan = build_plan(build_scenario(cfg), "ctl", "fixed")
+    scenario = build_scenario(cfg)
+    plan = build_plan(scenario.controller, closed_loop_ranges(scenario), "ctl", "fixed")
     files = render(plan)
     layout = json.loads(files["layout.json"])
     recorded = record_measurements(build_scenario(cfg, duration=2.0))[1]

@@ -17,6 +17,7 @@ import pytest
 
 from codegen.config import load_config
 from codegen.lower import build_plan
+from codegen.ranges import closed_loop_ranges
 from codegen.render import render
 from codegen.simulate import build_scenario
 
@@ -30,10 +31,10 @@ C_FILES = ("ctl_controller.c", "ctl_controller.h")
 
 def _hashes(name: str) -> dict[str, dict[str, str]]:
     cfg = load_config(EXAMPLES / f"{name}.toml")
-    profiled, out = None, {}
+    scenario, out = build_scenario(cfg), {}
+    ranges = closed_loop_ranges(scenario)
     for numeric, fls_eval in VARIANTS:
-        plan = build_plan(build_scenario(cfg), "ctl", numeric, profiled=profiled, fls_eval=fls_eval)
-        profiled = plan.profiled
+        plan = build_plan(scenario.controller, ranges, "ctl", numeric, fls_eval=fls_eval)
         files = render(plan)
         out[f"{name}/{numeric}/{fls_eval}"] = {f: hashlib.sha256(files[f].encode()).hexdigest() for f in C_FILES}
     return out

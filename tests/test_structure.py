@@ -13,6 +13,7 @@ from codegen.config import load_config
 from codegen.contract import StepController
 from codegen.errors import ConfigError
 from codegen.lower import build_plan
+from codegen.ranges import closed_loop_ranges
 from codegen.simulate import build_scenario
 
 from conftest import EXAMPLES, ROOT
@@ -48,7 +49,7 @@ def minimal_plan(tmp_path_factory):
     path = tmp_path_factory.mktemp("plan") / "design.toml"
     path.write_text(MINIMAL_CONFIG.replace("u_limit = 50.0", "u_limit = 10000.0"))
     scenario = build_scenario(load_config(path), duration=0.5)
-    return scenario, build_plan(scenario, "tp", "fixed")
+    return scenario, build_plan(scenario.controller, closed_loop_ranges(scenario), "tp", "fixed")
 
 
 def test_every_controller_meets_the_contract(minimal_plan, tmp_path):
