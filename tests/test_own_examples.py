@@ -31,7 +31,8 @@ def test_simulate_tracks(name, tmp_path):
     proc = run_cli("simulate", str(EXAMPLES / f"{name}.toml"), "--out", str(tmp_path), "--quiet", "--no-plots")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert m["converged"] == [True]
+    assert m["converged"] == [True] and m["lost"] == [None]
+    assert m["warnings"] == []                      # no tuning trap: the examples are ones to learn from
     assert m["rms_e_tail"][0] < 0.02 * m["rms_r"][0]
     header = (tmp_path / "trace.csv").read_text().splitlines()[0].split(",")
     channel = m["outputs"][0]
