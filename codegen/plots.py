@@ -163,7 +163,8 @@ def approximation_figure(result):
         right.plot(t, result.b_true[:n, c], "k", lw=1.0, label="b (plant)")
         right.plot(t, result.b_hat[:n, c], "r--", lw=0.9, label="b̂" if ch.fls_b else "b (known)")
         b_seen = np.abs(result.b_hat[:n, c])
-        _limit(right, ch.b_min, f"b_min = {ch.b_min:g}",
+        floor = ch.b_sign * ch.b_min                      # |b̂| >= b_min on the side of b's sign
+        _limit(right, floor, f"{'' if ch.b_sign > 0 else '-'}b_min = {floor:g}",
                bool(np.isfinite(b_seen).any() and np.nanmin(b_seen) <= 2 * ch.b_min), color="m")
         right.set_ylabel(f"b [{ch.name}]")
         for ax in (left, right):
