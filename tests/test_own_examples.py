@@ -13,13 +13,13 @@ MODEL_B = {"dc_motor": 10.0, "duffing": -2.0}          # K / (J L); k of the inv
 
 
 @pytest.mark.parametrize("name", OWN)
-def test_check_derives_the_order_and_prints_the_model_gain(name):
-    proc = run_cli("check", str(EXAMPLES / f"{name}.toml"))
-    assert proc.returncode == 0, proc.stderr
-    assert f"order {ORDERS[name]}, output" in proc.stdout
-    assert f"b(x0) = {MODEL_B[name]:g}," in proc.stdout
-    proc = run_cli("check", str(EXAMPLES / f"{name}.toml"), "--json")
-    design = json.loads(proc.stdout)
+def test_check_derives_the_order_and_prints_the_model_gain(name, capsys):
+    from codegen.cli import main
+    assert main(["check", str(EXAMPLES / f"{name}.toml")]) == 0
+    text = capsys.readouterr().out
+    assert f"order {ORDERS[name]}, output" in text and f"b(x0) = {MODEL_B[name]:g}," in text
+    assert main(["check", str(EXAMPLES / f"{name}.toml"), "--json"]) == 0
+    design = json.loads(capsys.readouterr().out)
     assert design["plant"]["relative_degree"] == {design["channels"][0]["output"]: ORDERS[name]}
     assert design["channels"][0]["model_b_x0"] == pytest.approx(MODEL_B[name])
 

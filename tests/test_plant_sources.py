@@ -247,20 +247,19 @@ def test_equations_table_errors():
         assert config_error(MOTOR.replace(old, new)).key == key, (old, new)
 
 
-def test_set_overrides_on_the_command_line(tmp_path):
+def test_set_overrides_on_the_command_line(tmp_path, capsys):
+    from codegen.cli import main
     config = tmp_path / "motor.toml"
     config.write_text(MOTOR)
-    run = [sys.executable, "-m", "codegen", "check", str(config)]
-    out = subprocess.run(run + ["--set", "plant.params.J=0.02"], capture_output=True, text=True, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    assert "b(x0) = 5," in out.stdout                 # K / (J L) with J doubled
+    assert main(["check", str(config), "--set", "plant.params.J=0.02"]) == 0
+    assert "b(x0) = 5," in capsys.readouterr().out          # K / (J L) with J doubled
     for bad, message in ((["--set", "plant.params.J=heavy"], "--set: plant.params.J: 'heavy' is not a TOML value"),
                          (["--set", "plant.substeps=0"], "plant.substeps: must be >= 1"),
                          (["--set", "channel[3].b=1"], "--set: channel[3].b: channel has no element 3"),
                          (["--set", "novalue"], "--set: expected KEY=VALUE")):
-        out = subprocess.run(run + bad, capture_output=True, text=True, cwd=ROOT)
-        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
-
+        assert main(["check", str(config), *bad]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and message in err, err
 
 CART_POLE = '''
 ts = 0.001
