@@ -197,7 +197,10 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
         if not isinstance(centers, list) or len(centers) != n:
             raise ConfigError(table.key("centers"),
                               f"expected one list of centers, or {counted(n, 'list')} (one per input)")
-        table.get("sets", as_given, None)            # centers give the sets
+        sets = table.get("sets", _set_counts(n), None)       # centers give the sets; a given one must agree
+        if sets is not None and sets != [len(c) if isinstance(c, list) else 1 for c in centers]:
+            raise ConfigError(table.key("sets"), f"{sets} disagrees with the number of centers per input; "
+                                                 "give one of sets and centers")
     else:
         sets = table.get("sets", _set_counts(n), [3] * n)
         centers = [[-1.0 + 2.0 * j / (p - 1) for j in range(p)] for p in sets]

@@ -217,3 +217,11 @@ def test_config_file_fills_in_a_missing_source_only():
     with pytest.raises(ConfigError) as info, config_file("design.toml"):
         raise ConfigError("--seed", "must be >= 0")           # an option, not in the file
     assert str(info.value) == "--seed: must be >= 0"
+
+
+def test_sets_that_disagree_with_centers_are_refused(write_config):
+    with pytest.raises(ConfigError) as info:
+        load_config(write_config(replace={"sets = 3": "sets = 2\ncenters = [-1, 0, 1]"}))
+    assert info.value.key == "channel[0].fls_a.sets" and "disagrees with the number of centers" in info.value.message
+    agreeing = load_config(write_config(replace={"sets = 3": "sets = 3\ncenters = [-1, 0, 1]"}))
+    assert list(agreeing.channels[0].fls_a.fls.n_sets) == [3, 3]
