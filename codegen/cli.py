@@ -59,6 +59,11 @@ def _print_design(d: dict) -> None:
              f"inputs {', '.join(plant['input_names'])})" if plant else "no plant"))
     if plant and plant["unobserved_states"]:
         print(f"  plant states no channel observes: {', '.join(plant['unobserved_states'])}")
+    if plant and plant["noise"]["kind"] != "none":
+        noise = plant["noise"]
+        stds = ", ".join(f"{output} {std:g}" for output, std in noise["std"].items())
+        print(f"  measurement noise: {noise['kind']}, std {stds}, seed {noise['seed']} "
+              "(the controller measures y + n)")
     for ch in d["channels"]:
         print(f"\nchannel {ch['name']} (order {ch['order']}, output {ch['output']}, input {ch['input']})")
         print(f"  Kc = {np.array(ch['Kc'])}   controller poles {ch['controller_poles']}")
@@ -350,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--fls", choices=FLS_KINDS, help="override the kind of every FLS")
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
-    p.add_argument("--seed", type=int, help="disturbance seed")
+    p.add_argument("--seed", type=int, help="seed of the disturbance and of the measurement noise")
     p.add_argument("--freeze-adaptation", action="store_true",
                    help="keep every adaptive quantity at its initial value")
     p.add_argument("--literal-law", action="store_true",
@@ -363,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("table1", help="type-1/2/3 comparison in the layout of the paper's Table 1")
     _add_config(p)
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
-    p.add_argument("--seed", type=int)
+    p.add_argument("--seed", type=int, help="seed of the disturbance and of the measurement noise")
     p.add_argument("--out", help="also write table1.md and table1.json here")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_table1)

@@ -5,7 +5,8 @@ format"). Every key is checked once, here, when the file is read, with the
 readers of :mod:`codegen.validate`; the owners of a concept read its table:
 :meth:`codegen.fls.IT3FLS.from_spec` the FLS memberships,
 :func:`codegen.reference.read_reference` a reference,
-:func:`codegen.plants.read_disturbance` the disturbance, a built-in model's
+:func:`codegen.plants.read_disturbance` the disturbance,
+:func:`codegen.plants.read_noise` the measurement noise, a built-in model's
 ``param_schema`` its parameters, :mod:`codegen.plant_sources` a plant given as
 equations or Python. With a plant, each channel's order is the relative
 degree of its output (:func:`codegen.plant_model.channel_dynamics`). An unknown or invalid key raises
@@ -28,7 +29,7 @@ from . import plant_sources
 from .errors import ConfigError, config_file, counted
 from .fls import DEFAULT_SIGMA, IT3FLS
 from .plant_model import ChannelDynamics, PlantModel, PlantModelError, channel_dynamics
-from .plants import PLANT_MODELS, Disturbance, read_disturbance
+from .plants import PLANT_MODELS, Disturbance, Noise, read_disturbance, read_noise
 from .profile import signal_names
 from .reference import ConstantReference, Reference, read_reference
 from .validate import (Table, as_given, at_least, boolean, choice, is_real, non_negative, number,
@@ -135,6 +136,7 @@ class PlantConfig:
     initial_state: list[float] | None   # None: the model's default
     substeps: int
     disturbance: Disturbance
+    noise: Noise = Noise()              # added to the measured outputs only
     dynamics: PlantModel = field(repr=False, default=None)
     channels: tuple[ChannelDynamics, ...] = ()   # per config channel, from the model (parse_config)
     fingerprint: str = ""               # SHA-256 of a Python model's file (the profile cache's key)
@@ -433,6 +435,7 @@ def read_plant(value: Any, key: str, base_dir: Path = Path(".")) -> PlantConfig:
         initial_state=table.get("initial_state", _state_vector(dynamics.states), None),
         substeps=table.get("substeps", at_least(1), 4),
         disturbance=table.get("disturbance", lambda v, k: read_disturbance(v, k, dynamics.inputs), Disturbance()),
+        noise=table.get("noise", lambda v, k: read_noise(v, k, list(dynamics.outputs)), Noise()),
         dynamics=dynamics, fingerprint=fingerprint,
     )
     table.finish()
@@ -467,6 +470,16 @@ def _channel_dynamics(plant: PlantConfig, tables: list[Table]) -> tuple[ChannelD
                                      f"channel{'s' if len(tables) != 1 else ''}; no channel drives "
                                      f"{', '.join(idle)} (one channel per input)")
     return tuple(channels)
+
+
+def _check_noise_outputs(plant: PlantConfig) -> None:
+    """Every output named in ``[plant.noise] std`` is measured by a channel."""
+    std = plant.noise.std
+    measured = [ch.output for ch in plant.channels]
+    for name in std if isinstance(std, dict) else ():
+        if name not in measured:
+            raise ConfigError(f"plant.noise.std.{name}", f"no channel measures output {name!r} "
+                                                         f"(the channels measure {', '.join(measured)})")
 
 
 def _orders(tables: list[Table], plant: PlantConfig | None) -> list[int]:
@@ -571,6 +584,7 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     plant = top.get("plant", lambda v, k: read_plant(v, k, base_dir), None)
     if plant is not None:
         plant.channels = _channel_dynamics(plant, tables)
+        _check_noise_outputs(plant)
     orders = _orders(tables, plant)
     channels = [_read_channel(t, i, names, orders) for i, t in enumerate(tables)]
     if plant is not None:

@@ -81,7 +81,7 @@ class SimulateOptions:
     """A float closed loop (``it3gen simulate``)."""
     fls: str | None = None                  # every FLS of this kind instead of the config's
     duration: float | None = None           # the config's duration by default
-    seed: int | None = None                 # the config's disturbance seed by default
+    seed: int | None = None                 # the disturbance's and the noise's seed; the config's by default
     freeze_adaptation: bool = False
     literal_law: bool = False               # adapt with the paper's e~^T Po Pi from the true state
     progress: bool = False
@@ -119,7 +119,7 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
     if config.plant is not None:
         pc = config.plant
         plant = Plant(pc.model, pc.dynamics, list(pc.channels), pc.params, pc.initial_state, config.ts,
-                      pc.substeps, pc.disturbance).describe()
+                      pc.substeps, pc.disturbance, pc.noise).describe()
     channels = []
     for c, (ch, des) in enumerate(zip(config.channels, designs)):
         model_gains = {} if plant is None else {"model_a_x0": plant["channels"][c]["a_x0"],

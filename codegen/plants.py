@@ -31,8 +31,18 @@ acts on, default all); ``seed``. The gaussian draws come in blocks of
 ``_BLOCK`` periods, block i from ``numpy.random.default_rng([seed, i])``,
 so d(k) depends only on (seed, k).
 
-The config reader validates parameters, initial state, substeps and
-disturbance (:mod:`codegen.config`); a Plant takes them as checked.
+The measurement noise (:class:`Noise`, read by :func:`read_noise`): ``kind``
+= "none" | "gaussian" (zero mean, ``std``: one number for every output, or a
+table output name -> std, an output left out measured exactly); ``seed``.
+n(k) is drawn once per control period and output by the same block
+machinery, block i from ``default_rng([seed, i, 1])`` (the trailing 1 keeps
+it independent of a disturbance of the same seed), every output drawn
+whatever its std, so n(k) depends only on (seed, k) and one output's std
+never changes another's draws. It is added to what the controller measures
+(:meth:`Plant.noise`), never to the plant.
+
+The config reader validates parameters, initial state, substeps,
+disturbance and noise (:mod:`codegen.config`); a Plant takes them as checked.
 """
 
 from __future__ import annotations
@@ -46,9 +56,10 @@ import numpy as np
 
 from .errors import ConfigError
 from .plant_model import ChannelDynamics, PlantModel, channel_dynamics, unobserved_states
-from .validate import Reader, Table, at_least, choice, key_field, non_negative, number, positive, read_fields
+from .validate import Reader, Table, at_least, choice, is_real, key_field, non_negative, number, positive, read_fields
 
 _BLOCK = 1024
+_NOISE_STREAM = (1,)         # appended to (seed, block): the noise's draws, apart from the disturbance's
 
 #: The rules a parameter value may have to follow.
 PARAM_RULES: dict[str, Reader] = {"positive": positive, "non_negative": non_negative, "real": number}
@@ -105,6 +116,68 @@ def read_disturbance(value: Any, key: str, input_names: list[str]) -> Disturbanc
     return disturbance
 
 
+NOISE_KINDS = ("none", "gaussian")
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Measurement noise n added to the measured outputs: none, or gaussian with zero mean and ``std``."""
+    kind: str = "none"
+    std: float | dict[str, float] = 0.0     # every output's, or output name -> std (an output left out: 0)
+    seed: int = 0
+
+    def std_of(self, output: str) -> float:
+        """The standard deviation of the noise on ``output``."""
+        if self.kind == "none":
+            return 0.0
+        return self.std.get(output, 0.0) if isinstance(self.std, dict) else self.std
+
+
+def read_noise(value: Any, key: str, output_names: list[str]) -> Noise:
+    """The noise table at ``key`` of a plant with these outputs; ConfigError names the key."""
+    table = Table(value, key)
+    kind = table.get("kind", choice(NOISE_KINDS), "none")
+
+    def std(given: Any, std_key: str) -> float | dict[str, float]:
+        if not isinstance(given, dict):
+            if not is_real(given):
+                raise ConfigError(std_key, f"expected a number (every output) or a table output name -> std, "
+                                           f"got {given!r}")
+            return non_negative(given, std_key)
+        if not given:
+            raise ConfigError(std_key, f"a table of outputs must name at least one of {', '.join(output_names)}")
+        unknown = [name for name in given if name not in output_names]
+        if unknown:
+            raise ConfigError(f"{std_key}.{unknown[0]}", f"the plant has outputs {', '.join(output_names)}")
+        return {name: non_negative(v, f"{std_key}.{name}") for name, v in given.items()}
+
+    noise = Noise(kind, table.get("std", std) if kind == "gaussian" else 0.0, table.get("seed", at_least(0), 0))
+    table.finish(f"key of {kind!r} noise")
+    return noise
+
+
+class _PeriodRows:
+    """Row k of a per-period sequence built in blocks of _BLOCK periods by ``make(block)``; the last block is kept."""
+
+    def __init__(self, make: Callable[[int], np.ndarray]):
+        self._make = make
+        self._index = -1
+        self._block = None
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        block, row = divmod(int(k), _BLOCK)
+        if block != self._index:
+            self._block = self._make(block)
+            self._index = block
+        return self._block[row]
+
+
+def _standard_normal(seed: int, block: int, width: int, stream: tuple[int, ...] = ()) -> np.ndarray:
+    """Block ``block`` (_BLOCK rows, ``width`` columns) of standard normal draws: a function of (seed, block,
+    stream) alone."""
+    return np.random.default_rng([seed, block, *stream]).standard_normal((_BLOCK, width))
+
+
 class _Fast:
     """Low-overhead numeric calls of a casadi Function through its buffer interface.
 
@@ -129,10 +202,11 @@ class _Fast:
 
 
 class Plant:
-    """A plant model with fixed parameters, channels, sample time, integrator and disturbance."""
+    """A plant model with fixed parameters, channels, sample time, integrator, disturbance and measurement noise."""
 
     def __init__(self, name: str, model: PlantModel, channels: list[ChannelDynamics], params: dict[str, float],
-                 initial_state: list[float] | None, ts: float, substeps: int, disturbance: Disturbance):
+                 initial_state: list[float] | None, ts: float, substeps: int, disturbance: Disturbance,
+                 noise: Noise = Noise()):
         """A plant from checked values (:mod:`codegen.config` reads them); ``initial_state``
         None is the model's own."""
         model.check()
@@ -150,9 +224,11 @@ class Plant:
         self.substeps = int(substeps)
         self.disturbance_config = disturbance
         self.seed = disturbance.seed
+        self.noise_config = noise
+        self.noise_std = np.array([noise.std_of(output) for output in self.output_names])
         self._build()
-        self._block_index = -1
-        self._block = np.zeros((_BLOCK, len(self.input_names)))
+        self._disturbance_rows = _PeriodRows(self._make_disturbance_block)
+        self._noise_rows = _PeriodRows(self._make_noise_block)
 
     def _build(self) -> None:
         m = self.model
@@ -187,26 +263,27 @@ class Plant:
 
     def step(self, x: np.ndarray, u: np.ndarray, k: int) -> np.ndarray:
         """State at (k + 1) ts from x at k ts, with u and the disturbance of period k held."""
-        return self._step_fast(x, u, self._disturbance_row(k), k * self.ts)[0]
+        return self._step_fast(x, u, self._disturbance_rows[k], k * self.ts)[0]
 
     def disturbance(self, k: int) -> np.ndarray:
         """d per input (indexed like input_names) for control period k."""
-        return self._disturbance_row(k).copy()
+        return self._disturbance_rows[k].copy()
 
-    def _disturbance_row(self, k: int) -> np.ndarray:
-        block, row = divmod(int(k), _BLOCK)
-        if block != self._block_index:
-            self._block = self._make_block(block)
-            self._block_index = block
-        return self._block[row]
+    def noise(self, k: int) -> np.ndarray:
+        """n per output (indexed like output_names) for control period k: the controller measures y + n."""
+        return self._noise_rows[k].copy()
 
-    def _make_block(self, block: int) -> np.ndarray:
+    def _make_noise_block(self, block: int) -> np.ndarray:
+        if self.noise_config.kind == "none":
+            return np.zeros((_BLOCK, len(self.output_names)))
+        return self.noise_std * _standard_normal(self.noise_config.seed, block, len(self.output_names), _NOISE_STREAM)
+
+    def _make_disturbance_block(self, block: int) -> np.ndarray:
         d = self.disturbance_config
         out = np.zeros((_BLOCK, len(self.input_names)))
         cols = [self.input_names.index(i) for i in d.inputs or self.input_names]
         if d.kind == "gaussian":
-            z = np.random.default_rng([self.seed, block]).standard_normal((_BLOCK, len(cols)))
-            out[:, cols] = d.mean + math.sqrt(d.variance) * z
+            out[:, cols] = d.mean + math.sqrt(d.variance) * _standard_normal(self.seed, block, len(cols))
         elif d.kind == "sine":
             t = (block * _BLOCK + np.arange(_BLOCK)) * self.ts
             out[:, cols] = (d.amplitude * np.sin(d.frequency * t + d.phase))[:, None]
@@ -256,7 +333,14 @@ class Plant:
             "substeps": self.substeps,
             "disturbance": {"kind": d.kind, **d.values(), "inputs": list(d.inputs or self.input_names)},
             "seed": self.seed,
+            "noise": self.describe_noise(),
         }
+
+    def describe_noise(self) -> dict:
+        """The measurement noise: its kind, seed and, when gaussian, the std of every output."""
+        n = self.noise_config
+        std = {"std": dict(zip(self.output_names, self.noise_std.tolist()))} if n.kind == "gaussian" else {}
+        return {"kind": n.kind, **std, "seed": n.seed}
 
 
 @dataclass(frozen=True)
@@ -427,10 +511,10 @@ PLANT_MODELS: dict[str, BuiltinModel] = {model.name: model for model in (
 
 
 def make_plant(name: str, params: dict[str, float], initial_state: list[float] | None, ts: float,
-               substeps: int, disturbance: Disturbance) -> Plant:
+               substeps: int, disturbance: Disturbance, noise: Noise = Noise()) -> Plant:
     """The built-in plant ``name`` (a key of PLANT_MODELS) with the paper's channels, from checked
     values; ``params`` only overrides the defaults, ``initial_state`` None is the model's."""
     builtin = PLANT_MODELS[name]
     model = builtin.model(params)
     channels = [channel_dynamics(model, output, input_name) for output, input_name in builtin.pairs]
-    return Plant(name, model, channels, builtin.defaults() | params, initial_state, ts, substeps, disturbance)
+    return Plant(name, model, channels, builtin.defaults() | params, initial_state, ts, substeps, disturbance, noise)

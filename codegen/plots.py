@@ -54,13 +54,18 @@ def _reaches(data, bound: float) -> bool:
 
 
 def tracking_figure(result):
-    """Reference, output and estimate x̂₁ of every channel (Figs. 5, 7, 9, 11)."""
+    """Reference, output and estimate x̂₁ of every channel (Figs. 5, 7, 9, 11); with measurement noise,
+    the measured y (thin, light) under the true y (bold)."""
     names, n = result.channel_names, result.steps
     t = result.t[:n]
     fig, axes = _axes(len(names), 1, 8, 2.8)
+    noisy = result.scenario.plant.noise_std
     for c, ax in enumerate(axes[:, 0]):
+        if noisy[c] > 0:
+            ax.plot(t, result.y[:n, c], color="lightsteelblue", lw=0.5, label="measured y + n")
         ax.plot(t, result.r[:n, c], "k--", lw=1.2, label="reference r")
-        ax.plot(t, result.y[:n, c], "b", lw=1.0, label="output y")
+        ax.plot(t, result.y_true[:n, c], "b", lw=1.8 if noisy[c] > 0 else 1.0,
+                label="true output y" if noisy[c] > 0 else "output y")
         ax.plot(t, result.xhat[c][:n, 0], "r:", lw=1.0, label="estimate x̂₁")
         ax.set_ylabel(names[c])
         ax.grid(alpha=0.3)
@@ -76,7 +81,7 @@ def errors_figure(result):
     t = result.t[:n]
     fig, axes = _axes(len(names), 2, 11, 2.8)
     for c in range(len(names)):
-        axes[c, 0].plot(t, result.y[:n, c] - result.r[:n, c], "b", lw=1.0)
+        axes[c, 0].plot(t, result.y_true[:n, c] - result.r[:n, c], "b", lw=1.0)
         axes[c, 0].set_ylabel(f"e₁ [{names[c]}]")
         for j in range(result.x[c].shape[1]):
             axes[c, 1].plot(t, result.x[c][:n, j] - result.xhat[c][:n, j], lw=0.9,
@@ -85,7 +90,7 @@ def errors_figure(result):
         axes[c, 1].legend(loc="best", fontsize=7)
         for ax in axes[c]:
             ax.grid(alpha=0.3)
-    axes[0, 0].set_title("Tracking error y − r")
+    axes[0, 0].set_title("Tracking error y − r (true y)")
     axes[0, 1].set_title("State estimation errors")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")

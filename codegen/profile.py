@@ -3,7 +3,8 @@
 The planner sizes a signal that has no declared range (no projection box,
 no control limit) by the largest |value| the float reference takes, times a
 headroom (:mod:`codegen.ranges`): in the config's own scenario against its
-plant (:func:`profile`: full duration, its seed), or with the measurements
+plant (:func:`profile`: full duration, its seeds, the measurements with
+their noise, as the controller sees them), or with the measurements
 of a log, open loop (:func:`profile_log`). The closed loop is the slow part
 of code generation, so its result is cached on disk under a key of
 everything it depends on: the config's contents, a Python plant file's
@@ -113,7 +114,8 @@ def _cache_path(scenario) -> Path:
     plant = scenario.config.plant
     key = json.dumps({"config": scenario.config.raw, "plant_file": plant.fingerprint if plant else "",
                       "steps": scenario.n_steps, "fls": scenario.fls_kind,
-                      "seed": scenario.seed, "frozen": scenario.controller.freeze_adaptation,
+                      "seed": scenario.seed, "noise_seed": scenario.plant.noise_config.seed,
+                      "frozen": scenario.controller.freeze_adaptation,
                       "code": _source_fingerprint()}, sort_keys=True, default=str)
     return cache_dir() / "profiles" / f"{hashlib.sha256(key.encode()).hexdigest()}.json"
 

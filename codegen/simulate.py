@@ -3,8 +3,10 @@
 :func:`build_scenario` checks the config against the plant (names, relative
 degrees, references) and assembles plant, controller and references;
 :func:`run` steps them at ts and records the loop, the adaptive quantities
-and the plant's true a, b; :func:`metrics` gives the paper's Table 1
-figures, the tuning diagnostics (:func:`tuning_diagnostics`,
+and the plant's true a, b (the controller measures y + n, n the plant's
+measurement noise, :meth:`codegen.plants.Plant.noise`; everything scored is
+of the true y); :func:`metrics` gives the paper's Table 1 figures, the
+tuning diagnostics (:func:`tuning_diagnostics`,
 :func:`tuning_warnings`) and the lost channels (:func:`lost_channels`);
 docs/design.md, "Simulation output", gives the criteria. A diverging run
 stops at the first non-finite or out-of-range signal and keeps its partial
@@ -76,7 +78,8 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
                    seed: int | None = None, freeze_adaptation: bool = False) -> Scenario:
     """Plant, controller and references of a config; ConfigError names the key.
 
-    ``seed`` overrides the disturbance's.
+    ``seed`` overrides the disturbance's and the measurement noise's seeds (both take it; their
+    draws stay independent, :mod:`codegen.plants`).
     """
     designs = design(config)
     duration = config.duration if duration is None else duration
@@ -85,9 +88,12 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
     if pc is None:
         raise ConfigError("plant", "a closed loop needs a plant model and the config has no [plant] table "
                                    "(equations, a Python file or a built-in model: README, \"Your own plant\")")
-    disturbance = pc.disturbance if seed is None else replace(pc.disturbance, seed=integer(seed, "--seed", 0))
+    disturbance, noise = pc.disturbance, pc.noise
+    if seed is not None:
+        seed = integer(seed, "--seed", 0)
+        disturbance, noise = replace(disturbance, seed=seed), replace(noise, seed=seed)
     plant = Plant(pc.model, pc.dynamics, list(pc.channels), pc.params, pc.initial_state, config.ts, pc.substeps,
-                  disturbance)
+                  disturbance, noise)
     input_index = [plant.input_names.index(ch.input) for ch in config.channels]
     references = []
     design_steps = max(1, int(round(config.duration / config.ts)))   # the chaotic path's scale (reference.py)
@@ -105,7 +111,8 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
 class SimResult:
     """Time series of one closed-loop run (the first ``steps`` rows are valid).
 
-    Row k holds the signals of period k: plant state and outputs at k ts, the
+    Row k holds the signals of period k: plant state and outputs at k ts (``y``
+    as the controller measured it, with the noise; ``y_true`` the plant's), the
     control applied over the period, the adaptive quantities after the step.
     The adaptive ones (Ja .. theta_b_at_box) are NaN when the controller does
     not show its state (``reports_adaptation`` False: the generated C, a board).
@@ -113,7 +120,8 @@ class SimResult:
     scenario: Scenario
     t: np.ndarray
     r: np.ndarray          # (N, C)
-    y: np.ndarray          # (N, C)
+    y: np.ndarray          # (N, C) measured: y_true + the measurement noise
+    y_true: np.ndarray     # (N, C) the plant's outputs
     u: np.ndarray          # (N, C)
     xhat: list[np.ndarray]  # per channel (N, n)
     x: list[np.ndarray]     # per channel true companion state (N, n)
@@ -162,7 +170,8 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
     ``literal_law`` drives the adaptive laws with the paper's e~^T Po Pi from
     the true state (which only a simulation knows), for comparison.
     ``on_step(k, y, refs, state_before, state_after, u, diags)``, if given, is
-    called after every controller step (profiling, recording).
+    called after every controller step (profiling, recording), with the
+    measured y the controller was given.
     """
     sc = scenario
     cfg = sc.config
@@ -185,7 +194,8 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
     start = time.perf_counter()
     k = 0
     for k in range(n):
-        y = plant.outputs(x, t[k])                 # the channels' outputs, in channel order
+        y_true = plant.outputs(x, t[k])            # the channels' outputs, in channel order
+        y = y_true + plant.noise(k)                # what the controller measures
         refs = [ref[k] for ref in sc.references]
         true_states = [plant.channel_state(x, ch.output, t[k]) for ch in channels]
         s_override = None
@@ -201,6 +211,7 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
             on_step(k, y, refs, state_before, state, u, diags)
         rec["r"][k] = [ref[0] for ref in refs]
         rec["y"][k] = y
+        rec["y_true"][k] = y_true
         rec["u"][k] = u
         plant_state[k] = x
         for c, d in enumerate(diags):
@@ -230,8 +241,8 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
 
 
 # The (N, C) series of SimResult that run() records.
-RECORDED = ("r", "y", "u", "a_hat", "b_hat", "s", "u_s", "u_unsat", "Ja", "Jb", "delta", "theta_a_max_abs",
-            "theta_b_max_abs", "theta_a_at_box", "theta_b_at_box", "a_true", "b_true")
+RECORDED = ("r", "y", "y_true", "u", "a_hat", "b_hat", "s", "u_s", "u_unsat", "Ja", "Jb", "delta",
+            "theta_a_max_abs", "theta_b_max_abs", "theta_a_at_box", "theta_b_at_box", "a_true", "b_true")
 
 
 def _boxes(ch) -> tuple:
@@ -284,7 +295,7 @@ def metrics(result: SimResult) -> dict:
     cfg = sc.config
     n = result.steps
     quarters = _quarters(result)
-    e = result.valid(result.y) - result.valid(result.r)
+    e = tracking_error(result)
     u = result.valid(result.u)
     r = result.valid(result.r)
     out = {
@@ -293,6 +304,7 @@ def metrics(result: SimResult) -> dict:
         "fls": sc.fls_kind or _kinds(cfg),
         "freeze_adaptation": sc.controller.freeze_adaptation,
         "seed": sc.seed,
+        "noise": sc.plant.describe_noise(),
         "outputs": result.channel_names,
         # Table 1: sqrt(sum_k e(k)^2) over T / ts samples
         "sqrt_sum_e2": [float(np.sqrt(np.sum(e[:, c] ** 2))) for c in range(e.shape[1])],
@@ -321,12 +333,12 @@ def metrics(result: SimResult) -> dict:
 
 
 def _quarters(result: SimResult) -> list[dict]:
-    """Per channel: RMS of e = y - r over the last quarter of the run and over the quarter before
-    (None when the run is too short for two), their start times, the scale max(RMS r, |e(0)|,
+    """Per channel: RMS of e = y - r (the true y) over the last quarter of the run and over the quarter
+    before (None when the run is too short for two), their start times, the scale max(RMS r, |e(0)|,
     LOST_FLOOR) and the transient time (LOST_TIME_CONSTANTS over the slowest pole)."""
     n = result.steps
     q = max(1, n // 4)
-    e = result.valid(result.y) - result.valid(result.r)
+    e = tracking_error(result)
     r = result.valid(result.r)
     out = []
     for c, des in enumerate(result.scenario.designs):
@@ -487,10 +499,14 @@ def unobserved_drift(result: SimResult) -> dict[str, dict]:
     return out
 
 
+def tracking_error(result: SimResult) -> np.ndarray:
+    """(steps, C) tracking error y - r of the true y (not the measured one) over the valid part of a run."""
+    return result.valid(result.y_true) - result.valid(result.r)
+
+
 def tracking_rms(result: SimResult) -> np.ndarray:
-    """RMS of the tracking error y - r of every output over the valid part of a run."""
-    e = result.valid(result.y) - result.valid(result.r)
-    return np.sqrt(np.mean(e ** 2, axis=0))
+    """RMS of the tracking error y - r (true y) of every output over the valid part of a run."""
+    return np.sqrt(np.mean(tracking_error(result) ** 2, axis=0))
 
 
 def rms_rel_diff(reference: SimResult, other: SimResult) -> float:
@@ -509,16 +525,17 @@ def _kinds(cfg: Config) -> str:
 def trace_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
     """Column names and rows of trace.csv.
 
-    Per channel: r, y, x̂ and the true companion state, u, â, b̂; then, when the
-    controller shows them (``reports_adaptation``), s, u_s, Ĵa, Ĵb, δ̂ after the
-    step and max |θa| (max |θb| with an fls_b); then the plant's true a and b.
+    Per channel: r, y (measured, with the noise), y_true, x̂ and the true
+    companion state, u, â, b̂; then, when the controller shows them
+    (``reports_adaptation``), s, u_s, Ĵa, Ĵb, δ̂ after the step and max |θa|
+    (max |θb| with an fls_b); then the plant's true a and b.
     Last, every plant state as ``plant[<state name>]``.
     """
     names = ["t"]
     cols = [result.t]
     for c, ch in enumerate(result.scenario.config.channels):
-        names += [f"r[{ch.name}]", f"y[{ch.name}]"]
-        cols += [result.r[:, c], result.y[:, c]]
+        names += [f"r[{ch.name}]", f"y[{ch.name}]", f"y_true[{ch.name}]"]
+        cols += [result.r[:, c], result.y[:, c], result.y_true[:, c]]
         names += [f"xhat[{ch.name}][{j}]" for j in range(ch.order)]
         cols += list(result.xhat[c].T)
         names += [f"x[{ch.name}][{j}]" for j in range(ch.order)]

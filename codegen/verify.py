@@ -9,6 +9,8 @@ timing harness and loaded with ctypes. Two back-to-back tests:
     (estimates, consequents, bounds) are compared at every step;
 (b) closed loop, when the config has a plant: the C drives the Python
     plant; its tracking-error RMS is compared with the float closed loop's.
+    Both measure their plant with the same noise n(k) (a function of the
+    seed and the period only) and are scored on the true y.
     Without a plant it is skipped, and verify.json says so.
 """
 
@@ -379,8 +381,8 @@ def _plot_closed_loop(ref_res, c_res, names: list[str], out_dir: Path, numeric: 
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.8 * len(names)), sharex=True, squeeze=False)
     for c, name in enumerate(names):
         ax = axes[c, 0]
-        ax.plot(ref_res.t, ref_res.y[:, c] - ref_res.r[:, c], "k", lw=1.0, label="float reference")
-        ax.plot(c_res.t[:n], c_res.y[:n, c] - c_res.r[:n, c], "r--", lw=0.9, label=f"{numeric} C")
+        ax.plot(ref_res.t, ref_res.y_true[:, c] - ref_res.r[:, c], "k", lw=1.0, label="float reference")
+        ax.plot(c_res.t[:n], c_res.y_true[:n, c] - c_res.r[:n, c], "r--", lw=0.9, label=f"{numeric} C")
         ax.set_ylabel(f"e [{name}]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

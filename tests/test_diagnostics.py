@@ -193,10 +193,10 @@ def test_table1_warns_about_and_notes_every_lost_kind(write_config, tmp_path):
 
 
 def _with_error(result, error):
-    """The run with y replaced by r + error (the criterion sees only y - r)."""
+    """The run with the true y replaced by r + error (the criterion sees only y - r)."""
     y = result.r.copy()
     y[: result.steps, 0] += error
-    return dataclasses.replace(result, y=y)
+    return dataclasses.replace(result, y_true=y)
 
 
 def test_a_growing_error_is_lost_a_settling_one_is_not(write_config):
