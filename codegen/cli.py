@@ -18,6 +18,8 @@ from hil.emulators import EmulatorError
 from hil.harness import BoardError
 
 from . import pipeline
+from .ablation import markdown as ablation_markdown
+from .controller import CONTROLLERS, FLS_VARIANTS
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, write_json
@@ -89,8 +91,11 @@ def cmd_check(args) -> int:
 
 
 def _print_metrics(m: dict) -> None:
-    print(f"T = {m['T']:g} s, ts = {m['ts']:g} s, FLS {m['fls']}"
-          f"{', adaptation frozen' if m['freeze_adaptation'] else ''}, {m['steps_per_second']:.0f} steps/s")
+    if m["controller"] == "linear":
+        variant = "linear controller (no FLS, nothing adapts)"
+    else:
+        variant = f"FLS {m['fls']}" + (", adaptation frozen" if m["freeze_adaptation"] else "")
+    print(f"T = {m['T']:g} s, ts = {m['ts']:g} s, {variant}, {m['steps_per_second']:.0f} steps/s")
     print("| output | sqrt(sum e^2) | tail RMS e | RMS r | sqrt(sum u^2) |")
     print("|---|---|---|---|---|")
     for i, name in enumerate(m["outputs"]):
@@ -126,7 +131,7 @@ def cmd_simulate(args) -> int:
     from .simulate import metrics
     config = _load(args)
     options = SimulateOptions(args.fls, args.duration, args.seed, args.freeze_adaptation, args.literal_law,
-                              progress=not args.quiet)
+                              args.controller, progress=not args.quiet)
     out = Path(args.out)
     result = pipeline.simulate(config, out, options, plots=not args.no_plots)
     m = metrics(result)
@@ -158,6 +163,19 @@ def cmd_table1(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.md", lambda f: f.write(text + "\n"))
         write_json(out / "table1.json", results)
+    return 0
+
+
+def cmd_ablate(args) -> int:
+    summary = pipeline.ablate(_load(args), Path(args.out), args.duration, args.seed, not args.quiet)
+    for name, entry in summary["variants"].items():
+        if entry["status"] in ("diverged", "lost"):
+            print(f"it3gen: warning: {name}: {entry['message']}", file=sys.stderr)
+    print(ablation_markdown(summary))
+    print(f"wrote {args.out}/ablate.json, ablate.png")
+    failed = [f"{name}: {e['message']}" for name, e in summary["variants"].items() if e["status"] == "failed"]
+    if failed:
+        return _fail("; ".join(failed))
     return 0
 
 
@@ -348,7 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="closed-loop float simulation with metrics and plots")
     _add_config(p)
-    p.add_argument("--fls", choices=FLS_KINDS, help="override the kind of every FLS")
+    p.add_argument("--fls", choices=FLS_VARIANTS,
+                   help="override the kind of every FLS; bias: one adaptive constant per FLS (ablation)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="adaptive",
+                   help="linear: Kc and the observer alone, no FLS, compensator or adaptation (ablation)")
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
     p.add_argument("--seed", type=int, help="disturbance seed")
     p.add_argument("--freeze-adaptation", action="store_true",
@@ -367,6 +388,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="also write table1.md and table1.json here")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_table1)
+
+    p = sub.add_parser("ablate", help="the design run as type3, type2, type1, bias, frozen and linear, side by side")
+    _add_config(p)
+    p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
+    p.add_argument("--seed", type=int, help="disturbance seed")
+    p.add_argument("--out", default="out/ablate", help="output directory (default out/ablate)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("generate", help="generate the C step function")
     _add_config(p)

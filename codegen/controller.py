@@ -20,6 +20,10 @@ Per channel, with ``e_1 = y - r`` measured and ``e~_1 = e_1 - ê_1``:
   the control limits;
 * adaptive laws (36), (38): explicit Euler at ts, then the bound;
 * observer (27): ``ê ← Ad ê + Bd e_1`` (exact ZOH, :mod:`codegen.design`).
+
+Two ablations (float reference only, docs/design.md "Ablation"): every FLS
+replaced by one adaptive constant (``fls_kind = "bias"``, :class:`ConstantBasis`),
+and :class:`LinearController`, the design's ``Kc`` and observer alone.
 """
 
 from __future__ import annotations
@@ -32,7 +36,12 @@ import numpy as np
 from .config import ChannelConfig, Config, FLSConfig
 from .design import ChannelDesign
 from .errors import ConfigError
-from .fls import IT3FLS
+from .fls import IT3FLS, KINDS
+
+# What --fls selects: an IT3FLS kind, or "bias", every FLS replaced by one adaptive constant.
+FLS_VARIANTS = (*KINDS, "bias")
+# What --controller selects: the adaptive controller, or the linear one (Kc and the observer alone).
+CONTROLLERS = ("adaptive", "linear")
 
 
 @dataclass
@@ -68,24 +77,45 @@ class ChannelDiagnostics:
     u_unsat: float              # (23) before the control limits
 
 
+class ConstantBasis:
+    """The bias ablation's stand-in for an IT3FLS: one consequent and ζ = [1] whatever the inputs, so â = θ.
+
+    It has the shape of :class:`IT3FLS` that :meth:`Controller.step` and its update read, which
+    take θ·ζ as θ[idx]·zl + θ[n_rules + idx]·zu: ``n_rules = 0`` points both at the one
+    consequent, zl = 1 and zu = 0 make θ·ζ = θ and the update (36) θ += gain.
+    """
+    kind = "bias"
+    n_rules = 0
+    n_params = 1
+
+    def __init__(self):
+        self._basis = (np.zeros(1, dtype=np.intp), np.ones(1), np.zeros(1))
+
+    def active_basis(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self._basis
+
+
 class Approximator:
     """One IT3FLS with its input wiring and consequent bounds.
 
     ``kind`` other than the config's rebuilds the FLS of that kind from the
     same memberships (validated again: type-1 averages the widths, so its
-    coverage may differ).
+    coverage may differ); ``"bias"`` puts a :class:`ConstantBasis`, which reads
+    no input, in its place, with the same theta0 and theta_range.
     """
 
     def __init__(self, cfg: FLSConfig, kind: str | None):
         self.cfg = cfg
         self.fls = cfg.fls
-        if kind not in (None, cfg.kind):
+        self.inputs = cfg.inputs
+        if kind == "bias":
+            self.fls, self.inputs = ConstantBasis(), []
+        elif kind not in (None, cfg.kind):
             try:
                 self.fls = IT3FLS.from_spec(cfg.spec(kind))
             except ConfigError as err:
                 raise err.with_prefix(cfg.key) from None
-        self.inputs = cfg.inputs
-        self.scales = np.array([inp.scale for inp in cfg.inputs])
+        self.scales = np.array([inp.scale for inp in self.inputs])
         self.theta_low, self.theta_high = cfg.theta_range
 
     def normalized_inputs(self, xhat: list[np.ndarray], u_prev: np.ndarray) -> np.ndarray:
@@ -99,7 +129,8 @@ class Approximator:
 
 
 class Controller:
-    """The adaptive IT3FLS observer-based controller of a whole config."""
+    """The adaptive IT3FLS observer-based controller of a whole config (``fls_kind``: one of FLS_VARIANTS
+    for every FLS, None for the config's)."""
 
     def __init__(self, config: Config, designs: list[ChannelDesign], fls_kind: str | None = None,
                  freeze_adaptation: bool = False):
@@ -212,3 +243,36 @@ class Controller:
         if ad.bound == "leakage":
             return value + increment - self.ts * ad.leakage * (value - initial)
         return min(value + increment, limit)
+
+
+class LinearController(Controller):
+    """The linear ablation: the design's Kc and observer, no FLS, no compensator, no adaptation.
+
+    ``u = (r^(n) - Kc^T ê) / (b̂ + eps sgn)`` within the control limits: â = 0, u_s = 0, b̂ the known
+    b or fls_b's theta0. Its state is the adaptive controller's, left at its initial values;
+    ``s_override`` is ignored (nothing adapts).
+    """
+
+    def __init__(self, config: Config, designs: list[ChannelDesign]):
+        super().__init__(config, designs, freeze_adaptation=True)
+        self.b_hat = [ch.b if ch.fls_b is None else ch.fls_b.theta0 for ch in self.channels]
+
+    def step(self, state: list[ChannelState], y: np.ndarray, refs: list[np.ndarray],
+             s_override: list[float] | None = None
+             ) -> tuple[np.ndarray, list[ChannelState], list[ChannelDiagnostics]]:
+        new_state = [st.copy() for st in state]
+        u_out = np.zeros(len(state))
+        diags = []
+        for c, (ch, des, st, r, b_hat) in enumerate(zip(self.channels, self.designs, new_state, refs, self.b_hat)):
+            e1 = y[c] - r[0]
+            numerator = r[-1] - float(des.Kc @ st.ehat)
+            u_unsat = numerator / (b_hat + ch.b_sign * ch.epsilon)
+            u = min(max(u_unsat, ch.u_range[0]), ch.u_range[1])
+            # no FLS, surrogate or compensator: their signals are 0
+            diags.append(ChannelDiagnostics(e1, e1 - st.ehat[0], a_hat=0.0, b_hat=b_hat, s=0.0, PcLo_ehat=0.0,
+                                            cross_num=0.0, cross=0.0, brace=0.0, u_s=0.0, numerator=numerator,
+                                            u_unsat=u_unsat))
+            st.ehat = des.Ad @ st.ehat + des.Bd * e1
+            st.u = u
+            u_out[c] = u
+        return u_out, new_state, diags

@@ -32,7 +32,7 @@ import numpy as np
 
 from . import bounds
 from .c_runtime import EXT_BITS, MF_BITS, TANH_ERROR_BOUND, TANH_MAX, TANH_X_FRAC, UNIT_FRAC, WEIGHT_FRAC
-from .controller import Approximator, Controller
+from .controller import Approximator, ConstantBasis, Controller, LinearController
 from .emit import param
 from .errors import ConfigError
 from .ir import (Abs, AccAdd, AccPlan, AddConst, ChannelPlan, Clamp, FLSEval, FLSInput, FLSPlan, FLSUpdate,
@@ -434,6 +434,12 @@ def build_plan(controller: Controller, ranges: SignalRanges, prefix: str, numeri
                headroom: float = DEFAULT_HEADROOM, fls_eval: str = "sparse") -> Plan:
     """The numeric plan of a controller, its signals sized by ``ranges`` (:func:`codegen.ranges.signal_ranges`)."""
     cfg = controller.config
+    if isinstance(controller, LinearController):
+        raise ConfigError("--controller", "the linear controller is an ablation of the float reference only: "
+                                          "the C generator implements the adaptive controller")
+    if any(isinstance(a.fls, ConstantBasis) for a in controller.fls_a + controller.fls_b if a is not None):
+        raise ConfigError("--fls", "bias (one adaptive constant per FLS) is an ablation of the float reference "
+                                   "only: the C generator needs an IT3FLS (type1, type2 or type3)")
     for ch in cfg.channels:
         if ch.adaptation.bound != "projection":
             raise ConfigError(f"{ch.key}.adaptation.bound", "the C generator supports bound = \"projection\" only")

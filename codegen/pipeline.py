@@ -2,7 +2,8 @@
 
 A design goes from its TOML file (:func:`load`) to the derived gains
 (:func:`describe`), a float closed loop (:func:`simulate`, :func:`table1`),
-the generated C (:func:`generate`), its host check (:func:`verify`), a
+an ablation of its parts (:func:`ablate`), the generated C
+(:func:`generate`), its host check (:func:`verify`), a
 firmware image (:func:`build`), a closed loop through a board
 (:func:`hil`), the step's cost on an emulated MCU (:func:`bench`) and a
 flashed board (:func:`flash_command`, :func:`flash`). Each returns what it measured; the CLI
@@ -28,9 +29,10 @@ from typing import Callable
 
 import numpy as np
 
+from .ablation import VARIANTS as ABLATION_VARIANTS, failed_entry, variant_entry
 from .compiler import check_compiles
 from .config import Config, load_config
-from .controller import Controller
+from .controller import CONTROLLERS, FLS_VARIANTS, Controller
 from .design import design
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
@@ -38,10 +40,11 @@ from .fileio import write_directory, write_json
 from .ir import Plan
 from .logs import read_log
 from .lower import DEFAULT_HEADROOM, build_plan
+from .paper_table1 import PAPER, differences, paper_example
 from .plants import Plant
 from .ranges import signal_ranges
 from .render import check_prefix, render
-from .simulate import (SimResult, build_scenario, metrics, record_measurements, rms_rel_diff, run,
+from .simulate import (SimResult, build_scenario, config_fls, metrics, record_measurements, rms_rel_diff, run,
                        write_outputs)
 
 NUMERIC_MODES = ("fixed", "float")
@@ -79,16 +82,23 @@ class CodegenOptions:
 @dataclass(frozen=True)
 class SimulateOptions:
     """A float closed loop (``it3gen simulate``)."""
-    fls: str | None = None                  # every FLS of this kind instead of the config's
+    fls: str | None = None                  # every FLS of this kind (FLS_VARIANTS) instead of the config's
     duration: float | None = None           # the config's duration by default
     seed: int | None = None                 # the config's disturbance seed by default
     freeze_adaptation: bool = False
     literal_law: bool = False               # adapt with the paper's e~^T Po Pi from the true state
+    controller: str = "adaptive"            # or "linear": Kc and the observer alone (the ablation)
     progress: bool = False
 
     def __post_init__(self):
-        if self.fls is not None and self.fls not in FLS_KINDS:
-            raise ConfigError("--fls", f"must be one of {', '.join(FLS_KINDS)}, got {self.fls!r}")
+        if self.fls is not None and self.fls not in FLS_VARIANTS:
+            raise ConfigError("--fls", f"must be one of {', '.join(FLS_VARIANTS)}, got {self.fls!r}")
+        if self.controller not in CONTROLLERS:
+            raise ConfigError("--controller", f"must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
+        if self.controller == "linear" and self.fls is not None:
+            raise ConfigError("--fls", "the linear controller has no FLS")
+        if self.controller == "linear" and self.literal_law:
+            raise ConfigError("--literal-law", "the linear controller does not adapt")
 
 
 @dataclass(frozen=True)
@@ -173,7 +183,8 @@ def simulate(config: Config, out: Path | None = None, options: SimulateOptions =
     A diverging run returns with ``result.diverged`` set and its partial trace written; a lost one
     (``metrics(result)["lost"]``, :func:`codegen.simulate.lost_channels`) with its whole trace.
     """
-    scenario = build_scenario(config, options.fls, options.duration, options.seed, options.freeze_adaptation)
+    scenario = build_scenario(config, options.fls, options.duration, options.seed, options.freeze_adaptation,
+                              options.controller)
     result = run(scenario, progress=options.progress, literal_law=options.literal_law)
     if out is not None:
         write_outputs(result, Path(out), plots=plots)
@@ -182,24 +193,46 @@ def simulate(config: Config, out: Path | None = None, options: SimulateOptions =
 
 def table1(config: Config, duration: float | None = None, seed: int | None = None,
            progress: bool = False) -> tuple[str, dict]:
-    """Type-1, type-2 and type-3 side by side in the layout of the paper's Table 1 (markdown), and the metrics."""
+    """Type-1, type-2 and type-3 side by side in the layout of the paper's Table 1 (markdown), and the metrics.
+
+    For the paper's Examples 3 and 4 the printed figures stand beside ours, and a list below says how the
+    setups differ (:mod:`codegen.paper_table1`).
+    """
     runs = {kind: run(build_scenario(config, kind, duration, seed), progress=progress) for kind in FLS_KINDS}
     results = {kind: metrics(result) for kind, result in runs.items()}
     first = results["type3"]
     names = first["outputs"]
-    rows = [(f"sqrt(sum e_{name}^2)", lambda m, i=i: m["sqrt_sum_e2"][i]) for i, name in enumerate(names)]
-    for i, ch in enumerate(config.channels):
-        rows += [(f"sqrt(sum (x_{ch.name},{j + 1} - x̂)^2)", lambda m, i=i, j=j: m["sqrt_sum_xtilde2"][i][j])
-                 for j in range(ch.order)]
-    rows += [(f"sqrt(sum u_{name}^2)", lambda m, i=i: m["sqrt_sum_u2"][i]) for i, name in enumerate(names)]
+    channels = config.channels
+    rows = [(f"sqrt(sum e_{ch.name}^2)", ("e", ch.output), lambda m, i=i: m["sqrt_sum_e2"][i])
+            for i, ch in enumerate(channels)]
+    for i, ch in enumerate(channels):
+        rows += [(f"sqrt(sum (x_{ch.name},{j + 1} - x̂)^2)", ("xtilde", ch.output, j),
+                  lambda m, i=i, j=j: m["sqrt_sum_xtilde2"][i][j]) for j in range(ch.order)]
+    rows += [(f"sqrt(sum u_{ch.name}^2)", ("u", ch.input), lambda m, i=i: m["sqrt_sum_u2"][i])
+             for i, ch in enumerate(channels)]
+    paper = paper_example(config)
+    columns = [k.replace("type", "Type-") for k in FLS_KINDS]
+    if paper is not None:
+        columns += [f"paper {c}" for c in columns]
     lines = [f"Table 1 for {config.source}: T = {first['T']:g} s, ts = {first['ts']:g} s", "",
-             "| | " + " | ".join(k.replace("type", "Type-") for k in FLS_KINDS) + " |",
-             "|---|" + "---|" * len(FLS_KINDS)]
-    for label, get in rows:
-        lines.append(f"| {label} | " + " | ".join(f"{get(results[k]):.5g}" for k in FLS_KINDS) + " |")
+             "| | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    for label, key, get in rows:
+        cells = [f"{get(results[k]):.5g}" for k in FLS_KINDS]
+        if paper is not None:
+            cells += list(paper.figures[key][0]) if key in paper.figures else [""] * len(FLS_KINDS)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     approximators = runs["type3"].scenario.controller.fls_a + runs["type3"].scenario.controller.fls_b
     sets = ", ".join(str(p) for p in sorted({p for a in approximators if a is not None for p in a.fls.n_sets}))
-    lines.append("| No. of MFs per input | " + " | ".join(sets for _ in FLS_KINDS) + " |")
+    mfs = [sets for _ in FLS_KINDS] + ([str(n) for n in paper.mfs] if paper is not None else [])
+    lines.append("| No. of MFs per input | " + " | ".join(mfs) + " |")
+    if paper is None:
+        lines += ["", "the paper's Table 1 has figures for its Examples 3 (two_link_manipulator) and 4 "
+                      "(inverted_pendulums) only"]
+    else:
+        lines += ["", f"paper: {PAPER}, Table 1 (headed \"Example 5\"), its Example {paper.number} columns as "
+                      "printed (lines 486-498). How the setups differ:"]
+        lines += [f"- {line}" for line in differences(config, paper, first["T"], sets,
+                                                      runs["type3"].scenario.plant.x0.tolist())]
     diverged = [k for k in FLS_KINDS if "diverged" in results[k]]
     if diverged:
         lines.append("")
@@ -210,6 +243,36 @@ def table1(config: Config, duration: float | None = None, seed: int | None = Non
         lines.append("")
         lines.append(f"lost: {', '.join(lost)} (tail error above the reference or growing, docs/design.md)")
     return "\n".join(lines), results
+
+
+def ablate(config: Config, out: Path | None = None, duration: float | None = None, seed: int | None = None,
+           progress: bool = False) -> dict:
+    """Does the fuzzy part earn its place? The config run as every variant of :data:`codegen.ablation.VARIANTS`
+    (the same plant, references and seed); ablate.json and ablate.png in ``out``.
+
+    A diverging or lost variant is an entry saying so, with its figures; one that cannot be built or
+    run (a type-1 rebuild that no longer covers its inputs, a failed run) an entry with status
+    "failed" and the error. What the config itself gets wrong raises ConfigError.
+    """
+    from .plots import ablation_figure, save_png
+    base = build_scenario(config, duration=duration, seed=seed)   # the config's own errors, before any variant's
+    entries = {}
+    for name, variant in ABLATION_VARIANTS.items():
+        try:
+            result = run(build_scenario(config, duration=duration, seed=seed, **variant.options),
+                         progress=progress, label=f"ablate {name}")
+        except (ConfigError, RunFailed) as err:
+            entries[name] = failed_entry(variant, err)
+        else:
+            entries[name] = variant_entry(variant, result)
+    summary = {"source": config.source, "fls": config_fls(config), "T": base.n_steps * config.ts, "ts": config.ts,
+               "seed": base.seed, "outputs": [ch.name for ch in config.channels], "variants": entries}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "ablate.json", summary)
+        save_png(ablation_figure(summary), out / "ablate.png")
+    return summary
 
 
 # ---------------------------------------------------------------- generated C

@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .controller import LinearController  # noqa: E402
 from .fileio import atomic_write  # noqa: E402
 
 
@@ -27,7 +28,9 @@ def save_png(fig, path: Path) -> Path:
 
 
 def _title(result) -> str:
-    return f"{Path(result.scenario.config.source).stem} ({result.scenario.fls_kind or 'config'} FLS)"
+    sc = result.scenario
+    variant = "linear, no FLS" if isinstance(sc.controller, LinearController) else f"{sc.fls_kind or 'config'} FLS"
+    return f"{Path(sc.config.source).stem} ({variant})"
 
 
 def _axes(rows: int, cols: int, width: float, row_height: float):
@@ -189,3 +192,29 @@ def plot_builders(result) -> dict:
 def plot_run(result, out_dir: Path) -> list[Path]:
     """Every plot of :func:`plot_builders` as a PNG in ``out_dir``."""
     return [save_png(build(result), out_dir / name) for name, build in plot_builders(result).items()]
+
+
+def ablation_figure(summary: dict):
+    """Tail RMS of the tracking error per ablation variant (codegen.ablation), a bar per channel, log
+    scale (no bar where there is no positive figure); the status of a variant not ok (diverged, lost,
+    failed) written at the foot of its bars."""
+    names, outputs = list(summary["variants"]), summary["outputs"]
+    fig, ax = plt.subplots(figsize=(1.3 * len(names) + 3, 4), layout="constrained")
+    width = 0.8 / len(outputs)
+    x = np.arange(len(names))
+    for c, output in enumerate(outputs):
+        tails = [np.nan if e["rms_e_tail"] is None else e["rms_e_tail"][c] for e in summary["variants"].values()]
+        heights = np.array([v if np.isfinite(v) and v > 0 else np.nan for v in tails])
+        ax.bar(x + (c - (len(outputs) - 1) / 2) * width, heights, width, label=output)
+    ax.set_yscale("log")
+    for i, entry in enumerate(summary["variants"].values()):
+        if entry["status"] != "ok":
+            ax.annotate(entry["status"], (x[i], 0.02), xycoords=("data", "axes fraction"), ha="center",
+                        rotation=90, fontsize=8, color="r")
+    ax.set_xticks(x, names)
+    ax.set_ylabel("tail RMS of e = y − r (last quarter)")
+    ax.set_title(f"Ablation: {Path(summary['source']).stem}, T = {summary['T']:g} s")
+    ax.grid(alpha=0.3, axis="y", which="both")
+    if len(outputs) > 1:
+        ax.legend(fontsize=8)
+    return fig

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Config
-from .controller import Controller
+from .controller import Controller, LinearController
 from .design import ChannelDesign, design
 from .errors import ConfigError, SimulationDiverged
 from .fileio import atomic_write, write_json
@@ -73,10 +73,13 @@ class Scenario:
 
 
 def build_scenario(config: Config, fls_kind: str | None = None, duration: float | None = None,
-                   seed: int | None = None, freeze_adaptation: bool = False) -> Scenario:
+                   seed: int | None = None, freeze_adaptation: bool = False,
+                   controller_kind: str = "adaptive") -> Scenario:
     """Plant, controller and references of a config; ConfigError names the key.
 
-    ``seed`` overrides the disturbance's.
+    ``seed`` overrides the disturbance's; ``controller_kind`` "linear" is the
+    :class:`~codegen.controller.LinearController` (``fls_kind`` and
+    ``freeze_adaptation`` do not apply).
     """
     designs = design(config)
     duration = config.duration if duration is None else duration
@@ -96,7 +99,8 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
             references.append(make_reference(ch.reference, ch.order, config.ts, n_steps, design_steps))
         except ConfigError as err:                    # the chaotic system diverged
             raise err.with_prefix(f"{ch.key}.reference") from None
-    controller = Controller(config, designs, fls_kind, freeze_adaptation)
+    controller = (LinearController(config, designs) if controller_kind == "linear"
+                  else Controller(config, designs, fls_kind, freeze_adaptation))
     return Scenario(config, designs, plant, controller, references, n_steps, input_index,
                     fls_kind, plant.seed)
 
@@ -290,7 +294,8 @@ def metrics(result: SimResult) -> dict:
     out = {
         "T": n * cfg.ts,
         "ts": cfg.ts,
-        "fls": sc.fls_kind or _kinds(cfg),
+        "controller": "linear" if isinstance(sc.controller, LinearController) else "adaptive",
+        "fls": "none" if isinstance(sc.controller, LinearController) else sc.fls_kind or config_fls(cfg),
         "freeze_adaptation": sc.controller.freeze_adaptation,
         "seed": sc.seed,
         "outputs": result.channel_names,
@@ -501,7 +506,8 @@ def rms_rel_diff(reference: SimResult, other: SimResult) -> float:
     return float(np.max(np.abs(oth - ref) / np.where(ref > 0, ref, 1.0)))
 
 
-def _kinds(cfg: Config) -> str:
+def config_fls(cfg: Config) -> str:
+    """The kind of every FLS of a config, or "mixed"."""
     kinds = {ch.fls_a.kind for ch in cfg.channels} | {ch.fls_b.kind for ch in cfg.channels if ch.fls_b}
     return kinds.pop() if len(kinds) == 1 else "mixed"
 
