@@ -190,3 +190,10 @@ def test_paper_table1_data_is_the_printed_table():
             first, last = re.search(r"lines? (\d+)(?:-(\d+))?", where).groups()
             cited = " ".join(text[int(first) - 1: int(last or first)])
             assert any(math.isclose(paper_value, float(v)) for v in re.findall(r"= ([0-9.]+)", cited)), where
+
+
+def test_ablate_config_errors_exit_2_before_any_run(write_config, tmp_path, capsys):
+    assert main(["ablate", str(write_config()), "--seed", "-1", "--quiet", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("it3gen: error: --seed:")
+    assert not (tmp_path / "ablate.json").exists()
