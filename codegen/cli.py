@@ -22,9 +22,11 @@ from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, write_json
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
+from .sweep import DEFAULT_VARIANTS, VARIANTS, SweepOptions, SweepResult, parse_variants, parse_vary
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
+SWEEP_FAILURES_SHOWN = 10       # failed runs named on stderr; all are in sweep.csv
 
 
 class _Parser(argparse.ArgumentParser):
@@ -158,6 +160,53 @@ def cmd_table1(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "table1.md", lambda f: f.write(text + "\n"))
         write_json(out / "table1.json", results)
+    return 0
+
+
+def _print_sweep(done: SweepResult) -> None:
+    """The sweep's summary: per grid point and variant, the median tail RMS e and its ratio to frozen."""
+    plan, options = done.plan, done.plan.options
+    keys = [axis.key for axis in plan.axes]
+    seeds = "the config's seed" if options.seeds is None else f"seeds 0..{options.seeds - 1}"
+    duration = "the config's T" if options.duration is None else f"T = {options.duration:g} s"
+    print(f"sweep {plan.source}: {counted(len(done.rows), 'run')} ({counted(len(plan.points), 'grid point')} "
+          f"x {seeds} x {counted(len(plan.variants), 'variant')}), {duration}, on {done.where}, "
+          f"{done.wall_time_s:.1f} s")
+    ratios = "frozen" in plan.variants
+    columns = [*keys, "variant", "runs", *(f"median tail RMS e[{name}]" for name in plan.outputs),
+               *(f"/ frozen [{name}]" for name in (plan.outputs if ratios else []))]
+    print("| " + " | ".join(columns) + " |")
+    print("|---|" + "---|" * (len(columns) - 1))
+    for entry in done.summary:
+        others = [f"{entry[status]} {status}" for status in ("lost", "diverged", "failed") if entry[status]]
+        runs = f"{entry['runs']}" + (f" ({', '.join(others)})" if others else "")
+        cells = [*(entry["point"][key] for key in keys), entry["variant"], runs,
+                 *("-" if m is None else f"{m:.4g}" for m in entry["median_rms_e_tail"]),
+                 *("-" if r is None else f"{r:.3g}" for r in entry.get("ratio_to_frozen", []))]
+        print("| " + " | ".join(cells) + " |")
+    lost, diverged = done.count("lost"), done.count("diverged")
+    if lost or diverged:
+        print(f"{counted(lost, 'run')} lost, {diverged} diverged: results, not failures (status in sweep.csv); "
+              "the medians cover the runs that reached the end (ok or lost)")
+
+
+def cmd_sweep(args) -> int:
+    options = SweepOptions(vary=tuple(parse_vary(item) for item in args.vary or []), seeds=args.seeds,
+                           variants=parse_variants(args.variants), duration=args.duration,
+                           overrides=tuple(args.set or []), scheduler=args.scheduler, workers=args.workers,
+                           connect_timeout=args.connect_timeout, progress=not args.quiet)
+    out = Path(args.out)
+    done = pipeline.sweep(Path(args.config), out, options)
+    _print_sweep(done)
+    print(f"wrote {out}/: {', '.join(path.name for path in done.files)}")
+    _warn(done.plan.warnings)
+    failed = [row for row in done.rows if row["status"] == "failed"]
+    for row in failed[:SWEEP_FAILURES_SHOWN]:
+        point = "".join(f"{key}={value}, " for key, value in row["point"].items())
+        print(f"it3gen: error: run {row['run']} ({point}{row['variant']}, seed {row['seed']}) failed: {row['error']}",
+              file=sys.stderr)
+    if failed:
+        return _fail(f"{len(failed)} of {counted(len(done.rows), 'run')} failed; their rows are in {out}/sweep.csv")
     return 0
 
 
@@ -330,6 +379,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
 def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="the design file (TOML)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -367,6 +426,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="also write table1.md and table1.json here")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_table1)
+
+    p = sub.add_parser("sweep", help="a grid of float closed loops (--vary x seeds x variants) on dask.distributed")
+    _add_config(p)
+    p.add_argument("--vary", action="append", metavar="KEY=V1,V2,...",
+                   help="a config key and its values, TOML values split on the commas outside brackets and "
+                        "quotes, e.g. --vary plant.params.m=1.2,1.5 (repeatable: the grid is the product)")
+    p.add_argument("--seeds", type=_positive_int, metavar="N",
+                   help="disturbance seeds 0..N-1 per grid point and variant (default: the config's seed)")
+    p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS), metavar="V1,V2,...",
+                   help=f"of {', '.join(VARIANTS)} (default {','.join(DEFAULT_VARIANTS)})")
+    p.add_argument("--duration", type=_positive_float, help="simulated time T of every run, in seconds")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="a running dask scheduler, e.g. tcp://host:8786 (its workers need it3gen installed)")
+    where.add_argument("--workers", type=_positive_int, metavar="N",
+                       help="processes of the local cluster (default: this machine's cores)")
+    p.add_argument("--connect-timeout", type=_positive_float, default=SweepOptions.connect_timeout, metavar="S",
+                   help=f"seconds to reach the scheduler and see a worker (default {SweepOptions.connect_timeout:g})")
+    p.add_argument("--out", default="out/sweep", help="output directory (default out/sweep)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("generate", help="generate the C step function")
     _add_config(p)

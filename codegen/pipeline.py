@@ -4,8 +4,9 @@ A design goes from its TOML file (:func:`load`) to the derived gains
 (:func:`describe`), a float closed loop (:func:`simulate`, :func:`table1`),
 the generated C (:func:`generate`), its host check (:func:`verify`), a
 firmware image (:func:`build`), a closed loop through a board
-(:func:`hil`), the step's cost on an emulated MCU (:func:`bench`) and a
-flashed board (:func:`flash_command`, :func:`flash`). Each returns what it measured; the CLI
+(:func:`hil`), the step's cost on an emulated MCU (:func:`bench`), a
+flashed board (:func:`flash_command`, :func:`flash`) and a grid of closed
+loops on a cluster (:func:`sweep`). Each returns what it measured; the CLI
 (:mod:`codegen.cli`) only parses arguments and prints.
 
 Failures: :class:`~codegen.errors.ConfigError` (bad input, exit 2),
@@ -43,6 +44,7 @@ from .ranges import signal_ranges
 from .render import check_prefix, render
 from .simulate import (SimResult, build_scenario, metrics, record_measurements, rms_rel_diff, run,
                        write_outputs)
+from .sweep import SweepOptions, SweepResult, run_sweep
 
 NUMERIC_MODES = ("fixed", "float")
 FLS_EVALS = ("sparse", "dense")
@@ -471,3 +473,12 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "bench.json", summary)
     return summary
+
+
+# ---------------------------------------------------------------- sweeps
+
+
+def sweep(path: Path, out: Path, options: SweepOptions = SweepOptions()) -> SweepResult:
+    """A grid of float closed loops (``--vary`` values × seeds × variants) on dask.distributed, every grid
+    point checked first (:mod:`codegen.sweep`); sweep.csv and sweep.json in ``out``."""
+    return run_sweep(path, out, options)
