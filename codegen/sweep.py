@@ -326,7 +326,7 @@ def _cluster(options: SweepOptions) -> Iterator[tuple[object, str]]:
         except Exception as err:
             raise RunFailed(f"cannot start a local cluster of {workers} workers: {err}") from None
         with cluster, Client(cluster) as client:
-            yield client, f"a local cluster of {workers} workers (1 thread each)"
+            yield client, f"a local cluster of {counted(workers, 'worker')} (1 thread each)"
         return
     address, timeout = options.scheduler, options.connect_timeout
     try:
@@ -347,7 +347,7 @@ def _cluster(options: SweepOptions) -> Iterator[tuple[object, str]]:
             raise ConfigError("--scheduler", f"a worker of {address} cannot run it3gen ({type(err).__name__}: "
                                              f"{err}): install it3gen on every worker") from None
         workers = len(client.scheduler_info()["workers"])
-        yield client, f"the cluster at {address} ({workers} workers)"
+        yield client, f"the cluster at {address} ({counted(workers, 'worker')})"
 
 
 def execute(runs: list[Run], options: SweepOptions, label: str) -> tuple[list[dict], str]:

@@ -24,7 +24,7 @@ from codegen.pipeline import SimulateOptions
 from codegen.sweep import (LOCAL_HTTP, VARIANTS, Axis, Run, SweepOptions, csv_columns, grid_points, parse_variants,
                            parse_vary, plan_sweep, result_row, summarize)
 
-from conftest import MINIMAL_CONFIG, ROOT
+from conftest import ROOT
 
 FAST = ["--duration", "0.3", "--quiet"]
 BAD_QC = "channel[0].Qc=[[1, 0], [0, 1]],[[1, 0], [0, -1]]"     # the second parses, its design fails
