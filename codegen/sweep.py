@@ -44,7 +44,9 @@ VARIANTS: dict[str, dict] = {
     "type1": {"fls": "type1"},
     "type2": {"fls": "type2"},
     "type3": {"fls": "type3"},
+    "bias": {"fls": "bias"},                    # one adaptive constant per FLS (the ablation)
     "frozen": {"freeze_adaptation": True},      # the config's own FLS kinds, adaptation frozen
+    "linear": {"controller": "linear"},         # Kc and the observer alone
 }
 DEFAULT_VARIANTS = ("type3", "frozen")
 CONNECT_TIMEOUT = 10.0                          # s to reach a scheduler and see a worker
