@@ -88,8 +88,9 @@ def test_every_variant_is_simulate_options_and_names_are_checked():
     for name, fields in VARIANTS.items():
         SimulateOptions(**fields)                       # a misspelt field or kind fails here
     assert parse_variants("frozen, type1") == ("frozen", "type1")
-    with pytest.raises(ConfigError, match="'bias' is not a variant"):
-        parse_variants("type3,bias")
+    assert parse_variants("type3,bias,linear") == ("type3", "bias", "linear")
+    with pytest.raises(ConfigError, match="'type4' is not a variant"):
+        parse_variants("type3,type4")
     with pytest.raises(ConfigError, match="type3 is given twice"):
         parse_variants("type3,type3")
 
