@@ -1,5 +1,5 @@
 # it3gen: `make demo` runs the main job, `make test` the whole suite, `make test-fast`
-# the suite without its slow and emulator tests (the inner loop, about two minutes).
+# the suite without its slow and emulator tests (the inner loop, about three minutes).
 # All start with `make setup`, which is idempotent: it installs the Debian
 # packages that are missing and creates .venv/ with the project in it.
 
