@@ -255,7 +255,6 @@ class Plant:
             start += ch.order
         zs = [zj for ch in self.channels for zj in ch.z]
         self._chan_fn = _Fast(ca.Function("channels", [x, t], [ca.densify(ca.vertcat(*zs))]))
-        self._out_fn = _Fast(ca.Function("outputs", [x, t], [ca.densify(ca.vertcat(*[ch.z[0] for ch in self.channels]))]))
         self._true_fn = _Fast(ca.Function("true", [x, t, w], [ca.densify(ca.vertcat(*[ch.a for ch in self.channels])),
                                                               ca.densify(ca.vertcat(*[ch.b for ch in self.channels]))]))
 
@@ -289,13 +288,23 @@ class Plant:
             out[:, cols] = (d.amplitude * np.sin(d.frequency * t + d.phase))[:, None]
         return out
 
+    def channel_states(self, x: np.ndarray, t: float) -> list[np.ndarray]:
+        """Every channel's true companion-form state [y, .., y^(n-1)] at state x, time t (one call)."""
+        z = self._chan_fn(x, t)[0]
+        return [z[self._chan_slices[ch.output]] for ch in self.channels]
+
     def outputs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
         """The channels' outputs (indexed like output_names) at state x, time t."""
-        return self._out_fn(x, t)[0]
+        return np.array([z[0] for z in self.channel_states(x, t)])
 
     def channel_state(self, x: np.ndarray, output: str, t: float) -> np.ndarray:
         """True companion-form state [y, .., y^(n-1)] of ``output`` at state x, time t."""
         return self._chan_fn(x, t)[0][self._chan_slices[output]]
+
+    def true_gains(self, x: np.ndarray, t: float, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a, b) of every channel, in channel order, with the inputs plus disturbance ``w``."""
+        a, b = self._true_fn(x, t, w)
+        return a, b
 
     def true_functions(self, x: np.ndarray, t: float, u=None, d=None) -> dict[str, tuple[float, float]]:
         """output -> (a, b) with y^(n) = a + b (u_i + d_i) for the output's input i.
@@ -309,7 +318,7 @@ class Plant:
             w = w + np.asarray(u, dtype=float)
         if d is not None:
             w = w + np.asarray(d, dtype=float)
-        a, b = self._true_fn(x, t, w)
+        a, b = self.true_gains(x, t, w)
         return {o: (float(a[i]), float(b[i])) for i, o in enumerate(self.output_names)}
 
     def describe(self) -> dict:

@@ -198,10 +198,10 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
     start = time.perf_counter()
     k = 0
     for k in range(n):
-        y_true = plant.outputs(x, t[k])            # the channels' outputs, in channel order
+        true_states = plant.channel_states(x, t[k])
+        y_true = np.array([z[0] for z in true_states])   # the channels' outputs, in channel order
         y = y_true + plant.noise(k)                # what the controller measures
         refs = [ref[k] for ref in sc.references]
-        true_states = [plant.channel_state(x, ch.output, t[k]) for ch in channels]
         s_override = None
         if literal_law:
             s_override = [float(des.Po[:, -1] @ ((xt - ref[:-1]) - st.ehat))
@@ -225,9 +225,7 @@ def run(scenario: Scenario, progress: bool = False, literal_law: bool = False,
         if reports_adaptation:
             _record_adaptation(rec, k, state, boxes)
         u_plant[sc.input_index] = u
-        true = plant.true_functions(x, t[k], u_plant, plant.disturbance(k))
-        for c, ch in enumerate(channels):
-            rec["a_true"][k, c], rec["b_true"][k, c] = true[ch.output]
+        rec["a_true"][k], rec["b_true"][k] = plant.true_gains(x, t[k], u_plant + plant.disturbance(k))
         diverged = _check(t[k], x, plant.state_names, u, state if ctrl.reports_estimates else [], channels)
         if diverged:
             break
