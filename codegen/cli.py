@@ -9,6 +9,7 @@ a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -548,6 +549,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("it3gen: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:              # the reader went away (`it3gen ... | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":
