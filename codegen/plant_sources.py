@@ -19,13 +19,14 @@ a ConfigError at ``plant.model`` naming the file and line.
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import importlib.util
 import sys
 import traceback
 from pathlib import Path
 from typing import Any
+
+import casadi as ca
 
 from .errors import ConfigError
 from .expressions import FUNCTIONS, parse_expression
@@ -81,23 +82,14 @@ def equations_model(table: Table, params: dict[str, float]) -> PlantModel:
     outputs = Table(table.get("outputs", as_given), table.key("outputs"))
     if not outputs.names():
         raise ConfigError(table.key("outputs"), "expected at least one output: { name = \"expression\" }")
-    output_symbols = {**model.x, **params, "t": model.t}
     for name in outputs.names():
         if not name.isidentifier():
             raise ConfigError(outputs.key(name), "not a usable output name (an identifier)")
-        text = outputs.get(name, as_given)
-        if isinstance(text, str) and any(_mentions(text, i) for i in inputs):
+        expression = parse_expression(outputs.get(name, as_given), symbols, outputs.key(name))
+        if ca.depends_on(expression, model.u_vector):
             raise ConfigError(outputs.key(name), "an output is a function of the states and t, not of an input")
-        model.outputs[name] = parse_expression(text, output_symbols, outputs.key(name))
+        model.outputs[name] = expression
     return model
-
-
-def _mentions(text: str, name: str) -> bool:
-    """Whether the expression ``text`` uses the name ``name``."""
-    try:
-        return any(isinstance(n, ast.Name) and n.id == name for n in ast.walk(ast.parse(text.strip(), mode="eval")))
-    except SyntaxError:
-        return False
 
 
 def python_model(spec: str, params: dict[str, float], base_dir: Path, key: str) -> tuple[PlantModel, str]:
