@@ -128,6 +128,20 @@ class Approximator:
         return np.full(self.fls.n_params, self.cfg.theta0)
 
 
+def control_law(ch: ChannelConfig, numerator: float, b_hat: float) -> tuple[float, float]:
+    """(23): u = numerator / (b̂ + eps sgn), |b̂| >= b_min so sign(b̂) = sgn, b's known sign; before and
+    after the control limits."""
+    u_unsat = numerator / (b_hat + ch.b_sign * ch.epsilon)
+    return u_unsat, min(max(u_unsat, ch.u_range[0]), ch.u_range[1])
+
+
+def observe(st: ChannelState, des: ChannelDesign, e1: float, u: float) -> float:
+    """Observer (27), exact zero-order hold of e_1 over the period; u kept as next period's u⁻."""
+    st.ehat = des.Ad @ st.ehat + des.Bd * e1
+    st.u = u
+    return u
+
+
 class Controller:
     """The adaptive IT3FLS observer-based controller of a whole config (``fls_kind``: one of FLS_VARIANTS
     for every FLS, None for the config's)."""
@@ -199,10 +213,9 @@ class Controller:
             brace = st.Ja + st.Jb * abs(st.u) + st.delta + sgn * ch.epsilon * st.u + cross
             u_s = -math.tanh(s / comp.width) * brace
 
-            # Control law (23); |b̂| >= b_min, so sign(b̂) = sgn, b's known sign
+            # Control law (23)
             numerator = -a_hat + r[-1] - float(des.Kc @ st.ehat) + u_s
-            u_unsat = numerator / (b_hat + sgn * ch.epsilon)
-            u = min(max(u_unsat, ch.u_range[0]), ch.u_range[1])
+            u_unsat, u = control_law(ch, numerator, b_hat)
 
             if not self.freeze_adaptation:
                 ad = ch.adaptation
@@ -217,10 +230,7 @@ class Controller:
                 st.delta = self._adapt_bound(st.delta, ts * ad.gamma_delta * abs(s), ad.delta0,
                                              ad.delta_max, ad)
 
-            # Observer (27), exact zero-order hold of e_1 over the period
-            st.ehat = des.Ad @ st.ehat + des.Bd * e1
-            st.u = u
-            u_out[c] = u
+            u_out[c] = observe(st, des, e1, u)
             diags.append(ChannelDiagnostics(e1, etilde1, a_hat, b_hat, s, PcLo_ehat, cross_num, cross, brace, u_s,
                                             numerator, u_unsat))
         return u_out, new_state, diags
@@ -266,13 +276,10 @@ class LinearController(Controller):
         for c, (ch, des, st, r, b_hat) in enumerate(zip(self.channels, self.designs, new_state, refs, self.b_hat)):
             e1 = y[c] - r[0]
             numerator = r[-1] - float(des.Kc @ st.ehat)
-            u_unsat = numerator / (b_hat + ch.b_sign * ch.epsilon)
-            u = min(max(u_unsat, ch.u_range[0]), ch.u_range[1])
+            u_unsat, u = control_law(ch, numerator, b_hat)
             # no FLS, surrogate or compensator: their signals are 0
             diags.append(ChannelDiagnostics(e1, e1 - st.ehat[0], a_hat=0.0, b_hat=b_hat, s=0.0, PcLo_ehat=0.0,
                                             cross_num=0.0, cross=0.0, brace=0.0, u_s=0.0, numerator=numerator,
                                             u_unsat=u_unsat))
-            st.ehat = des.Ad @ st.ehat + des.Bd * e1
-            st.u = u
-            u_out[c] = u
+            u_out[c] = observe(st, des, e1, u)
         return u_out, new_state, diags
