@@ -509,7 +509,7 @@ def model_gains_at_x0(plant: PlantConfig) -> list[tuple[float, float]]:
     fn = ca.Function("ab", [model.x_vector, model.t, model.u_vector],
                      [ca.vertcat(*[ch.a for ch in plant.channels]), ca.vertcat(*[ch.b for ch in plant.channels])])
     a, b = fn(x0, 0.0, [0.0] * len(model.inputs))
-    return [(float(a[i]), float(b[i])) for i in range(len(plant.channels))]
+    return [(float(a[i]) + 0.0, float(b[i]) + 0.0) for i in range(len(plant.channels))]    # + 0.0: no -0
 
 
 def _check_gain_signs(plant: PlantConfig, channels: list[ChannelConfig]) -> None:

@@ -32,7 +32,7 @@ import numpy as np
 
 from .ablation import VARIANTS as ABLATION_VARIANTS, failed_entry, variant_entry
 from .compiler import check_compiles
-from .config import Config, load_config
+from .config import Config, load_config, model_gains_at_x0
 from .controller import CONTROLLERS, FLS_VARIANTS, Controller
 from .design import design
 from .fls import KINDS as FLS_KINDS
@@ -132,10 +132,10 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
         pc = config.plant
         plant = Plant(pc.model, pc.dynamics, list(pc.channels), pc.params, pc.initial_state, config.ts,
                       pc.substeps, pc.disturbance, pc.noise).describe()
+    gains_x0 = model_gains_at_x0(config.plant) if config.plant is not None else None
     channels = []
     for c, (ch, des) in enumerate(zip(config.channels, designs)):
-        model_gains = {} if plant is None else {"model_a_x0": plant["channels"][c]["a_x0"],
-                                                "model_b_x0": plant["channels"][c]["b_x0"]}
+        model_gains = {} if gains_x0 is None else {"model_a_x0": gains_x0[c][0], "model_b_x0": gains_x0[c][1]}
         channels.append({
             "name": ch.name, "order": ch.order, "output": ch.output, "input": ch.input,
             "Kc": _matrix(des.Kc), "Lo": _matrix(des.Lo), "Qc": _matrix(des.Qc), "Qo": _matrix(des.Qo),

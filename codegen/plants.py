@@ -325,7 +325,6 @@ class Plant:
         """Summary for ``it3gen check``: the model, its parameters, its channels, its set-up."""
         d = self.disturbance_config
         builtin = PLANT_MODELS.get(self.name)
-        x0_ab = self.true_functions(self.x0, 0.0)
         return {
             "name": self.name,
             "params": dict(self.params),
@@ -334,8 +333,7 @@ class Plant:
             "input_names": list(self.input_names),
             "output_names": list(self.output_names),
             "relative_degree": dict(self.relative_degree),
-            "channels": [{"output": ch.output, "input": ch.input, "order": ch.order,
-                          "a_x0": x0_ab[ch.output][0] + 0.0, "b_x0": x0_ab[ch.output][1] + 0.0} for ch in self.channels],
+            "channels": [{"output": ch.output, "input": ch.input, "order": ch.order} for ch in self.channels],
             "unobserved_states": list(self.unobserved_states),
             "initial_state": self.x0.tolist(),
             "ts": self.ts,
