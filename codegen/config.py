@@ -522,6 +522,15 @@ def _check_gain_signs(plant: PlantConfig, channels: list[ChannelConfig]) -> None
                                    f"{ch.output!r} and input {ch.input!r}, {given}")
 
 
+def toml_value(text: str, option: str, key: str) -> Any:
+    """The TOML value of ``text`` (``0.02``, ``[-5, 5]``, ``"type2"``); a ConfigError at ``option``
+    naming ``key`` if it is none."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise ConfigError(option, f"{key}: {text!r} is not a TOML value (a string needs quotes)") from None
+
+
 def apply_overrides(data: dict, overrides: list[str]) -> dict:
     """The document with each ``KEY=VALUE`` of ``--set`` applied (a copy): KEY a dotted path
     (``plant.params.J``, ``channel[0].u_limit``), VALUE a TOML value (``0.02``, ``[-5, 5]``,
@@ -532,10 +541,7 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
         key = key.strip()
         if not sep or not key:
             raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
-        try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            raise ConfigError("--set", f"{key}: {text.strip()!r} is not a TOML value (a string needs quotes)") from None
+        value = toml_value(text.strip(), "--set", key)
         node: Any = data
         parts = key.split(".")
         for depth, part in enumerate(parts):

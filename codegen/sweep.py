@@ -29,7 +29,7 @@ from typing import Iterator
 
 import numpy as np
 
-from .config import Config, apply_overrides, parse_config
+from .config import Config, apply_overrides, parse_config, toml_value
 from .errors import ConfigError, RunFailed, counted
 from .fileio import atomic_write, write_json
 from .progress import Progress
@@ -94,14 +94,6 @@ def split_values(text: str, key: str) -> list[str]:
     if "" in values:
         raise ConfigError("--vary", f"{key}: empty value (value {values.index('') + 1}) in {text!r}")
     return values
-
-
-def toml_value(text: str, option: str, key: str):
-    """The TOML value of ``text``; a ConfigError at ``option`` naming ``key`` if it is none."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        raise ConfigError(option, f"{key}: {text!r} is not a TOML value (a string needs quotes)") from None
 
 
 def parse_vary(item: str) -> Axis:
