@@ -24,6 +24,7 @@ from .controller import CONTROLLERS, FLS_VARIANTS
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, write_json
+from . import robustness
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 from .sweep import DEFAULT_VARIANTS, VARIANTS, SweepOptions, SweepResult, parse_variants, parse_vary
 
@@ -81,6 +82,12 @@ def _print_design(d: dict) -> None:
         print(f"  surrogate s = {ch['surrogate_gain']:.6g} * e~1;  {b}, b_min = {ch['b_min']:g}, u in {ch['u_limit']}")
         if "model_b_x0" in ch:
             print(f"  model at x0: b(x0) = {ch['model_b_x0']:.6g}, a(x0) = {ch['model_a_x0']:.6g}")
+        ad = ch["adaptation"]
+        rates = ", ".join(f"{name[6:]} {ad[name]:.4g}{' (auto)' if name in ad['auto'] else ''}"
+                          for name in ("gamma_theta_a", "gamma_theta_b", "gamma_Ja", "gamma_Jb", "gamma_delta"))
+        zone = f"dead zone |e~1| <= {ad['dead_zone']:.3g}" if ad["dead_zone"] > 0 else "no dead zone (no noise given)"
+        law = f"robust, {zone}" if ad["law"] == "robust" else "paper's (36), (38)"
+        print(f"  adaptation ({law}): rates {rates}; crossover {ad['crossover']:.3g} rad/s (H_p(0) = {ad['Hp0']:.4g})")
     for f in d["fls"]:
         print(f"\nFLS {f['function']}[{f['channel']}]: {f['kind']}, {counted(len(f['inputs']), 'input')}, "
               f"sets {f['sets']}, {counted(f['rules'], 'rule')} (at most {f['max_active_rules']} fire), "
@@ -214,7 +221,18 @@ def _print_sweep(done: SweepResult) -> None:
               "the medians cover the runs that reached the end (ok or lost)")
 
 
+def _print_classes(done) -> None:
+    """The class table and its verdict."""
+    print(f"robustness classes of {done.source}: {counted(len(done.table), 'scenario')} on {done.where}, "
+          f"{done.wall_time_s:.1f} s")
+    print(robustness.markdown(done), end="")
+
+
 def cmd_sweep(args) -> int:
+    if args.classes is not None:
+        if args.vary or args.seeds is not None or args.variants != ",".join(DEFAULT_VARIANTS):
+            raise ConfigError("--classes", "builds its own scenarios and variants: drop --vary, --seeds and --variants")
+        return _sweep_classes(args)
     options = SweepOptions(vary=tuple(parse_vary(item) for item in args.vary or []), seeds=args.seeds,
                            variants=parse_variants(args.variants), duration=args.duration,
                            overrides=tuple(args.set or []), scheduler=args.scheduler, workers=args.workers,
@@ -231,6 +249,24 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)
     if failed:
         return _fail(f"{len(failed)} of {counted(len(done.rows), 'run')} failed; their rows are in {out}/sweep.csv")
+    return 0
+
+
+def _sweep_classes(args) -> int:
+    """``sweep --classes``: the robustness classes (:mod:`codegen.robustness`) and their table; exit 1 when a
+    scenario does not hold its class."""
+    options = SweepOptions(duration=args.duration, overrides=tuple(args.set or []), scheduler=args.scheduler,
+                           workers=args.workers, connect_timeout=args.connect_timeout, progress=not args.quiet)
+    classes = robustness.CLASSES if args.classes == "all" else tuple(c for c in args.classes.split(",") if c)
+    hold = tuple(p for p in (args.hold or "").split(",") if p)
+    out = Path(args.out)
+    done = robustness.run_classes(Path(args.config), out, options, classes, hold)
+    _print_classes(done)
+    print(f"wrote {out}/: {', '.join(path.name for path in done.files)}")
+    failing = done.failing
+    if failing:
+        return _fail(f"{len(failing)} of {counted(len(done.table), 'scenario')} do not hold their class: "
+                     + "; ".join(f"{e['class']} {e['scenario']} ({e['why']})" for e in failing[:SWEEP_FAILURES_SHOWN]))
     return 0
 
 
@@ -479,6 +515,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="processes of the local cluster (default: this machine's cores)")
     p.add_argument("--connect-timeout", type=_positive_float, default=SweepOptions.connect_timeout, metavar="S",
                    help=f"seconds to reach the scheduler and see a worker (default {SweepOptions.connect_timeout:g})")
+    p.add_argument("--classes", nargs="?", const="all", metavar="C1,C2,...",
+                   help=f"instead of a grid, the robustness classes ({', '.join(robustness.CLASSES)}; default all) "
+                        "built from the config, each scenario against its criterion: classes.md, classes.json")
+    p.add_argument("--hold", metavar="P1,P2,...",
+                   help="with --classes: plant parameters the mismatch class leaves alone (e.g. a forcing)")
     p.add_argument("--out", default="out/sweep", help="output directory (default out/sweep)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)

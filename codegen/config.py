@@ -19,7 +19,7 @@ from __future__ import annotations
 import copy
 import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -41,6 +41,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 BOUND_METHODS = ("projection", "leakage")
+ADAPTIVE_LAWS = ("robust", "paper")     # docs/design.md, "Robust adaptive laws"
 THETA_LIMIT = 1e3             # default far end of a consequent box
 
 
@@ -79,12 +80,17 @@ class FLSConfig:
 
 @dataclass
 class AdaptationConfig:
-    """Rates of (36), (38) and how every adaptive quantity is kept bounded."""
-    gamma_theta_a: float
-    gamma_theta_b: float
-    gamma_Ja: float
-    gamma_Jb: float
-    gamma_delta: float
+    """Rates of (36), (38) and how every adaptive quantity is kept bounded.
+
+    A rate of None is the design's (``codegen.design.adaptation_rates``, "auto" in the config).
+    """
+    gamma_theta_a: float | None
+    gamma_theta_b: float | None
+    gamma_Ja: float | None
+    gamma_Jb: float | None
+    gamma_delta: float | None
+    law: str               # "robust" (the dead zone on s) or "paper" ((36), (38) as printed)
+    dead_zone: float | None   # of the robust law, in units of the output; None: from [plant.noise]
     bound: str             # "projection" (box) or "leakage" (sigma-modification)
     leakage: float         # sigma of the leakage term, 1/s
     Ja0: float
@@ -300,13 +306,20 @@ def _read_fls_input(table: Table, own: int, names: list[str], orders: list[int])
     return FLSInput("state", channel, state, scale, f"xhat[{names[channel]}][{state}]")
 
 
+def _rate(value: Any, key: str) -> float | None:
+    """A rate of (36), (38): a number >= 0, or "auto", the design's (None)."""
+    return None if value == "auto" else non_negative(value, key)
+
+
 def _read_adaptation(table: Table, has_b_fls: bool) -> AdaptationConfig:
     cfg = AdaptationConfig(
-        gamma_theta_a=table.get("gamma_theta_a", non_negative, 1.0),
-        gamma_theta_b=table.get("gamma_theta_b", non_negative, 1.0 if has_b_fls else 0.0),
-        gamma_Ja=table.get("gamma_Ja", non_negative, 0.1),
-        gamma_Jb=table.get("gamma_Jb", non_negative, 0.1 if has_b_fls else 0.0),
-        gamma_delta=table.get("gamma_delta", non_negative, 0.1),
+        gamma_theta_a=table.get("gamma_theta_a", _rate, None),
+        gamma_theta_b=table.get("gamma_theta_b", _rate, None if has_b_fls else 0.0),
+        gamma_Ja=table.get("gamma_Ja", _rate, None),
+        gamma_Jb=table.get("gamma_Jb", _rate, None if has_b_fls else 0.0),
+        gamma_delta=table.get("gamma_delta", _rate, None),
+        law=table.get("law", choice(ADAPTIVE_LAWS), "robust"),
+        dead_zone=table.get("dead_zone", non_negative, None),
         bound=table.get("bound", choice(BOUND_METHODS), "projection"),
         leakage=table.get("leakage", non_negative, 0.0),
         Ja0=table.get("Ja0", non_negative, 0.0),
@@ -320,6 +333,10 @@ def _read_adaptation(table: Table, has_b_fls: bool) -> AdaptationConfig:
     if not has_b_fls and (cfg.gamma_theta_b or cfg.gamma_Jb) and (
             table.has("gamma_theta_b") or table.has("gamma_Jb")):
         raise ConfigError(table.key("gamma_theta_b"), "b is known (no fls_b): b rates do not apply")
+    if not has_b_fls:
+        cfg = replace(cfg, gamma_theta_b=0.0, gamma_Jb=0.0)
+    if cfg.law == "paper" and cfg.dead_zone is not None:
+        raise ConfigError(table.key("dead_zone"), 'the dead zone is part of law = "robust"')
     for name, value, limit in (("Ja0", cfg.Ja0, cfg.J_max), ("Jb0", cfg.Jb0, cfg.J_max),
                                ("delta0", cfg.delta0, cfg.delta_max)):
         if value > limit:

@@ -18,7 +18,8 @@ Per channel, with ``e_1 = y - r`` measured and ``e~_1 = e_1 - ê_1``:
   errata (40));
 * control law (23): ``u = (-â + r^(n) - Kc^T ê + u_s) / (b̂ + eps sgn)``, then
   the control limits;
-* adaptive laws (36), (38): explicit Euler at ts, then the bound;
+* adaptive laws (36), (38): explicit Euler at ts, then the bound; the robust
+  law (the default) takes ``|s|`` in (38) through a dead zone;
 * observer (27): ``ê ← Ad ê + Bd e_1`` (exact ZOH, :mod:`codegen.design`).
 
 Two ablations (float reference only, docs/design.md "Ablation"): every FLS
@@ -128,6 +129,12 @@ class Approximator:
         return np.full(self.fls.n_params, self.cfg.theta0)
 
 
+def dead_zone(s: float, width: float) -> float:
+    """0 for |s| <= width, s moved towards 0 by width beyond: the robust law's |s| in (38)
+    (docs/design.md, "Robust adaptive law")."""
+    return s - min(max(s, -width), width)
+
+
 def control_law(ch: ChannelConfig, numerator: float, b_hat: float) -> tuple[float, float]:
     """(23): u = numerator / (b̂ + eps sgn), |b̂| >= b_min so sign(b̂) = sgn, b's known sign; before and
     after the control limits."""
@@ -218,16 +225,17 @@ class Controller:
             u_unsat, u = control_law(ch, numerator, b_hat)
 
             if not self.freeze_adaptation:
-                ad = ch.adaptation
+                ad, rates = ch.adaptation, des.rates
                 # (36): theta_a' = gamma_a s zeta_a, theta_b' = gamma_b s zeta_b u
-                self._adapt_theta(st.theta_a, fa, idx_a, zl_a, zu_a, ts * ad.gamma_theta_a * s, ad)
+                self._adapt_theta(st.theta_a, fa, idx_a, zl_a, zu_a, ts * rates.gamma_theta_a * s, ad)
                 if fb is not None:
-                    self._adapt_theta(st.theta_b, fb, idx_b, zl_b, zu_b,
-                                      ts * ad.gamma_theta_b * s * u, ad)
-                # (38): bounds of the approximation errors and of the disturbance
-                st.Ja = self._adapt_bound(st.Ja, ts * ad.gamma_Ja * abs(s), ad.Ja0, ad.J_max, ad)
-                st.Jb = self._adapt_bound(st.Jb, ts * ad.gamma_Jb * abs(s) * abs(u), ad.Jb0, ad.J_max, ad)
-                st.delta = self._adapt_bound(st.delta, ts * ad.gamma_delta * abs(s), ad.delta0,
+                    self._adapt_theta(st.theta_b, fb, idx_b, zl_b, zu_b, ts * rates.gamma_theta_b * s * u, ad)
+                # (38): bounds of the approximation errors and of the disturbance; the robust law's dead zone
+                # on |s| (0 for the paper's law)
+                s_abs = dead_zone(abs(s), rates.dead_zone_s)
+                st.Ja = self._adapt_bound(st.Ja, ts * rates.gamma_Ja * s_abs, ad.Ja0, ad.J_max, ad)
+                st.Jb = self._adapt_bound(st.Jb, ts * rates.gamma_Jb * s_abs * abs(u), ad.Jb0, ad.J_max, ad)
+                st.delta = self._adapt_bound(st.delta, ts * rates.gamma_delta * s_abs, ad.delta0,
                                              ad.delta_max, ad)
 
             u_out[c] = observe(st, des, e1, u)

@@ -16,10 +16,20 @@ Discretisation (shared with the generated C, see docs/design.md):
   ``ê[k+1] = Ad ê[k] + Bd e_1[k]`` applies;
 * adaptive laws (36), (38) are nonlinear in the state: explicit Euler at ts
   followed by the bound (projection or leakage), see :mod:`codegen.controller`.
+
+Rates (:func:`adaptation_rates`, docs/design.md "Rates from the design"): a rate
+the config leaves at "auto" makes the adaptation loop of the consequents,
+``theta' = -gamma zeta.zeta kappa H_1(s) theta`` through the observer-error system (28),
+cross over at ``omega_theta = min(omega_o tan(PHASE_LAG / n), INTEGRAL_SHARE omega_c)``
+(slowest observer and controller poles): ``gamma_theta_a = omega_theta / (H_p(0) max zeta.zeta)``,
+``gamma_theta_b`` the same over ``u_limit^2`` (b̂ acts through u); the bound estimates (38)
+stay at their initial values.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +37,11 @@ import scipy.linalg
 
 from .config import ChannelConfig, Config
 from .errors import ConfigError
+
+PHASE_LAG = math.radians(45.0)   # of H_1 = 1 / (observer polynomial) at the adaptation crossover
+INTEGRAL_SHARE = 0.25         # adaptation crossover at most this share of the slowest controller pole
+DEAD_ZONE_STDS = 2.0          # dead zone on e~_1 in standard deviations of the output's measurement noise
+U_LIMIT_DEFAULT = 1e6         # the config's control limits when it gives none (config.py)
 
 
 def companion(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -66,6 +81,19 @@ def _is_hurwitz(a: np.ndarray) -> bool:
     return bool(np.all(np.linalg.eigvals(a).real < 0))
 
 
+@dataclass(frozen=True)
+class AdaptationRates:
+    """The rates of (36), (38) the controller uses (the config's, or the design's for "auto"), and the
+    robust law's dead zone on s (0: none, the paper's law)."""
+    gamma_theta_a: float
+    gamma_theta_b: float
+    gamma_Ja: float
+    gamma_Jb: float
+    gamma_delta: float
+    dead_zone_s: float        # |s| below which nothing adapts: kappa times the dead zone on e~_1
+    crossover: float          # gamma_theta_a H_p(0) max zeta.zeta, rad/s: theta_a's adaptation bandwidth
+
+
 @dataclass
 class ChannelDesign:
     """Everything the controller of one channel needs, derived from its config."""
@@ -85,6 +113,8 @@ class ChannelDesign:
     PcLo: np.ndarray        # Pc Lo, for the cross term ê^T Pc Lo e~_1 of (56)
     controller_poles: list[complex]   # of Xi_c: the config's, or polynomial_roots of Kc
     observer_poles: list[complex]     # of Xi_o: the config's, or polynomial_roots of Lo
+    Hp0: float                        # H_p(0) = Pi^T Po (-Xi_o)^-1 Pi, DC gain from the lumped error to e~^T Po Pi
+    rates: AdaptationRates
 
 
 ROOT_MATCH = 1e-9           # relative coefficient error up to which averaged roots stand for the polynomial
@@ -120,22 +150,69 @@ def polynomial_roots(coeffs: np.ndarray) -> list[complex]:
     return [complex(r) for r in roots]
 
 
-def dc_surrogate_gain(xi_o: np.ndarray, po: np.ndarray) -> float:
-    """kappa = H_p(0) / H_1(0): DC gain match of e~^T Po Pi and e~_1.
+def dc_gains(xi_o: np.ndarray, po: np.ndarray) -> tuple[float, float]:
+    """H_p(0) and H_1(0), the DC gains from the lumped error w to e~^T Po Pi and to e~_1.
 
     Both are outputs of the observer-error system (28), e~' = Xi_o e~ + Pi w,
     H_p(s) = Pi^T Po (sI - Xi_o)^-1 Pi and H_1(s) = Psi^T (sI - Xi_o)^-1 Pi.
     By (34), H_p is strictly positive real, so H_p(0) > 0, and so is H_1(0)
-    = 1 / l_on; kappa * e~_1 equals the paper's signal for slowly varying w.
+    = 1 / l_on; kappa = H_p(0) / H_1(0) makes kappa * e~_1 equal the paper's
+    signal for slowly varying w.
     """
     n = xi_o.shape[0]
     _, pi, psi = companion(n)
     steady = np.linalg.solve(-xi_o, pi)
-    return float((pi @ po @ steady) / (psi @ steady))
+    return float(pi @ po @ steady), float(psi @ steady)
 
 
-def design_channel(ch: ChannelConfig, ts: float) -> ChannelDesign:
-    """Derive gains, Lyapunov matrices and the discrete observer of one channel."""
+def peak_zeta_square(fls) -> float:
+    """zeta . zeta at the centers of the sets (the largest over that grid), the loop gain of the FLS's
+    consequents relative to one bias consequent's (zeta = [1]). At a center one rule fires with its full
+    weight; off the centers, where one rule still fires alone but its lower and upper memberships split
+    unevenly, zeta . zeta is up to ~15 % more (docs/design.md)."""
+    best = 0.0
+    for x in itertools.product(*fls.centers):
+        _, zl, zu = fls.active_basis(np.asarray(x, dtype=float))
+        best = max(best, float(zl @ zl + zu @ zu))
+    return best
+
+
+def adaptation_rates(ch: ChannelConfig, hp0: float, kappa: float, controller_poles: list[complex],
+                     observer_poles: list[complex],
+                     noise_std: float) -> AdaptationRates:
+    """The config's rates, the design's where it says "auto" (module docstring), and the dead zone.
+
+    The dead zone of the robust law on e~_1 is the config's ``dead_zone`` or DEAD_ZONE_STDS standard
+    deviations of the output's measurement noise; s = kappa e~_1 carries it as kappa times that.
+    """
+    ad = ch.adaptation
+    omega = min(min(abs(p) for p in observer_poles) * math.tan(PHASE_LAG / ch.order),
+                INTEGRAL_SHARE * min(abs(p) for p in controller_poles))
+    u_limit = max(abs(v) for v in ch.u_range)
+    if ad.gamma_theta_b is None and u_limit >= U_LIMIT_DEFAULT:
+        raise ConfigError(f"{ch.key}.adaptation.gamma_theta_b",
+                          "the design's rate of theta_b is gamma_theta_a / u_limit^2: give the channel's u_limit "
+                          "or gamma_theta_b")
+    theta_a = omega / (hp0 * peak_zeta_square(ch.fls_a.fls)) if ad.gamma_theta_a is None else ad.gamma_theta_a
+
+    def rate(given: float | None, auto: float) -> float:
+        return auto if given is None else given
+
+    if ad.law == "paper":
+        dead_zone = 0.0
+    else:
+        dead_zone = DEAD_ZONE_STDS * noise_std if ad.dead_zone is None else ad.dead_zone
+    theta_b = theta_a / u_limit ** 2 if ch.fls_b is None else (
+        omega / (hp0 * peak_zeta_square(ch.fls_b.fls) * u_limit ** 2))
+    # the bounds (38): "auto" leaves them at their initial values (docs/design.md, "Rates from the design")
+    return AdaptationRates(theta_a, rate(ad.gamma_theta_b, theta_b), rate(ad.gamma_Ja, 0.0),
+                           rate(ad.gamma_Jb, 0.0), rate(ad.gamma_delta, 0.0), kappa * dead_zone,
+                           theta_a * hp0 * peak_zeta_square(ch.fls_a.fls))
+
+
+def design_channel(ch: ChannelConfig, ts: float, noise_std: float = 0.0) -> ChannelDesign:
+    """Derive gains, Lyapunov matrices, the discrete observer and the adaptation rates of one channel
+    (``noise_std``: of its output's measurement noise, which sizes the dead zone)."""
     n = ch.order
     xi, pi, psi = companion(n)
     kc = np.array(ch.Kc) if ch.Kc is not None else gains_from_poles(ch.controller_poles)[0]
@@ -152,11 +229,13 @@ def design_channel(ch: ChannelConfig, ts: float) -> ChannelDesign:
             raise ConfigError(f"{ch.key}.{name}", "must be symmetric positive definite")
     pc, po = lyapunov(xi_c, qc), lyapunov(xi_o, qo)
     ad, bd = zoh(xi_c - np.outer(lo, psi), lo, ts)
-    kappa = ch.compensator.surrogate_gain or dc_surrogate_gain(xi_o, po)
+    hp0, h10 = dc_gains(xi_o, po)
+    kappa = ch.compensator.surrogate_gain or hp0 / h10
     poles_c = ch.controller_poles or polynomial_roots(np.concatenate(([1.0], kc[::-1])))
     poles_o = ch.observer_poles or polynomial_roots(np.concatenate(([1.0], lo)))
+    rates = adaptation_rates(ch, hp0, kappa, poles_c, poles_o, noise_std)
     return ChannelDesign(ch.name, n, kc, lo, qc, qo, pc, po, xi_c, xi_o, ad, bd, kappa, pc @ lo,
-                         list(poles_c), list(poles_o))
+                         list(poles_c), list(poles_o), hp0, rates)
 
 
 def _fmt(values: np.ndarray) -> str:
@@ -166,4 +245,5 @@ def _fmt(values: np.ndarray) -> str:
 
 def design(config: Config) -> list[ChannelDesign]:
     """The gain design of every channel; raises ConfigError naming the key."""
-    return [design_channel(ch, config.ts) for ch in config.channels]
+    noise = config.plant.noise if config.plant is not None else None
+    return [design_channel(ch, config.ts, noise.std_of(ch.output) if noise else 0.0) for ch in config.channels]

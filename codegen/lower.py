@@ -183,10 +183,21 @@ class _ChannelBuilder:
                                      f"x̂{j + 1} = ê{j + 1} + r^({j}) (2)") for j in sorted(read_states)}
         self.pre_ops, self.ops = self.ops, []
 
+    def _dead_zone(self, s_abs: Signal, width: float) -> Signal:
+        """The robust law's |s| of (38), |s| - min(|s|, width) (controller.dead_zone); |s| itself for width 0.
+        The width is rounded to the LSB of |s|: half an LSB more error."""
+        if width <= 0:
+            return s_abs
+        inside = self.unary(Clamp, replace(self.fmt("s_abs_inside", declared=width), frac=s_abs.frac), s_abs,
+                            f"|s| within the dead zone {width:.6g}", error=2.0 ** -(s_abs.frac + 1), lo=0.0, hi=width)
+        return self.lincomb(self.fmt("s_abs_adapt", declared=s_abs.range), [(1.0, s_abs), (-1.0, inside)],
+                            "|s| - min(|s|, dead zone), robust law (38)")
+
     def build_control(self, channels: list["_ChannelBuilder"]) -> ChannelPlan:
         """Approximators, compensator, control law, adaptive laws and observer of the channel."""
         cfg, des, c = self.cfg, self.des, self.c
         n, ad, comp, ts, sgn = cfg.order, cfg.adaptation, cfg.compensator, self.context.ts, cfg.b_sign
+        rates = des.rates
         pm, neg = ("+", "") if sgn > 0 else ("-", "-")       # spelling sgn in the comments
         ehat, etilde1, u_max = self.ehat, self.etilde1, self.u_max
         u_lo, u_hi = cfg.u_range
@@ -200,22 +211,22 @@ class _ChannelBuilder:
         approx_a = self.controller.fls_a[c]
         approx_b = self.controller.fls_b[c]
         gain_theta_a_fmt, shift_a = None, 0
-        if ad.gamma_theta_a > 0:
+        if rates.gamma_theta_a > 0:
             theta_frac = _theta_frac(approx_a)
             gain_theta_a_fmt, shift_a = increment_format(
-                self.fmt("gain_theta_a", declared=ts * ad.gamma_theta_a * s.range), theta_frac)
+                self.fmt("gain_theta_a", declared=ts * rates.gamma_theta_a * s.range), theta_frac)
         fls_a = self._fls(approx_a, "a", channels, "fused" if gain_theta_a_fmt else "none", shift_a)
         gain_theta_a = None
         if gain_theta_a_fmt is not None:
-            gain_theta_a = self.lincomb(gain_theta_a_fmt, [(ts * ad.gamma_theta_a, s, "ts gamma_theta_a")],
+            gain_theta_a = self.lincomb(gain_theta_a_fmt, [(ts * rates.gamma_theta_a, s, "ts gamma_theta_a")],
                                         "ts gamma_theta_a s (36)")
         self._add(FLSEval(fls_a, gain_theta_a, "â = theta_a . zeta_a (18), theta_a update (36)"))
         fls_b = b_hat = None
         if approx_b is not None:
             gain_theta_b_fmt, shift_b = None, 0
-            if ad.gamma_theta_b > 0:      # zeta_b is kept for the update once u is known
+            if rates.gamma_theta_b > 0:      # zeta_b is kept for the update once u is known
                 gain_theta_b_fmt, shift_b = increment_format(
-                    self.fmt("gain_theta_b", declared=ts * ad.gamma_theta_b * s.range * u_max), _theta_frac(approx_b))
+                    self.fmt("gain_theta_b", declared=ts * rates.gamma_theta_b * s.range * u_max), _theta_frac(approx_b))
             fls_b = self._fls(approx_b, "b", channels, "after_u" if gain_theta_b_fmt else "none", shift_b)
             self._add(FLSEval(fls_b, None, "b̂ = theta_b . zeta_b (18)"))
             lo, hi = (cfg.b_min, fls_b.theta.high) if sgn > 0 else (fls_b.theta.low, -cfg.b_min)
@@ -232,7 +243,7 @@ class _ChannelBuilder:
         J = {name: Signal(f"c{c}_{name}", param(self.context.prefix.upper(), acc, "hi", 0), acc.high, acc.frac, "declared")
              for name, acc in accs.items()}
         brace_terms = [(1.0, J["Ja"]), (1.0, J["delta"]), (sgn * cfg.epsilon, self.u_prev, f"{neg}epsilon")]
-        uses_jb = fls_b is not None and (ad.gamma_Jb > 0 or ad.Jb0 > 0)
+        uses_jb = fls_b is not None and (rates.gamma_Jb > 0 or ad.Jb0 > 0)
         if uses_jb:
             u_prev_abs = self.unary(Abs, self.fmt("u_prev_abs", declared=u_max), self.u_prev, "|u⁻|")
             Jb_u_prev = self.mul(self.fmt("Jb_u_prev", declared=ad.J_max * u_max), J["Jb"], u_prev_abs, "Ĵb |u⁻|")
@@ -278,17 +289,20 @@ class _ChannelBuilder:
 
         # adaptive laws (36), (38): the theta_b update needs u
         if fls_b is not None and fls_b.update != "none":
-            gain_theta_b_s = self.lincomb(self.fmt("gain_theta_b_s", declared=ts * ad.gamma_theta_b * s.range),
-                              [(ts * ad.gamma_theta_b, s, "ts gamma_theta_b")], "ts gamma_theta_b s")
+            gain_theta_b_s = self.lincomb(self.fmt("gain_theta_b_s", declared=ts * rates.gamma_theta_b * s.range),
+                              [(ts * rates.gamma_theta_b, s, "ts gamma_theta_b")], "ts gamma_theta_b s")
             gain_theta_b = self.mul(gain_theta_b_fmt, gain_theta_b_s, u, "ts gamma_theta_b s u (36)")
             self._add(FLSUpdate(fls_b, gain_theta_b, "theta_b += ts gamma_b s zeta_b u (36)"))
-        laws = [(name, rate) for name, rate in (("Ja", ad.gamma_Ja), ("Jb", ad.gamma_Jb), ("delta", ad.gamma_delta))
+        laws = [(name, rate) for name, rate in (("Ja", rates.gamma_Ja), ("Jb", rates.gamma_Jb),
+                                                ("delta", rates.gamma_delta))
                 if rate > 0 and (name != "Jb" or uses_jb)]
         s_abs = self.signals.get("s_abs")           # formed for the cross term, or here if a law (38) runs
         if s_abs is None and laws:
             s_abs = self.unary(Abs, self.fmt("s_abs", declared=s.range), s, "|s|")
+        if laws:
+            s_abs = self._dead_zone(s_abs, rates.dead_zone_s)
         u_abs = None
-        if uses_jb and ad.gamma_Jb > 0:
+        if uses_jb and rates.gamma_Jb > 0:
             u_abs = self.unary(Abs, self.fmt("u_abs", declared=u_max), u, "|u|")
         increments = {}               # (gain, accumulator format) -> ts gamma |s|: Ja and delta share it when equal
         for name, rate in laws:

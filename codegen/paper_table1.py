@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .config import Config
+from .design import design
 
 PAPER = "shared/paper/it3fls-observer-controller.txt"
 COLUMNS = ("type1", "type2", "type3")       # the order of the printed columns and of every tuple below
@@ -97,8 +98,10 @@ def differences(config: Config, example: PaperExample, T: float, sets: str, x0: 
         "control limits: the paper has none; here u in "
         + ", ".join(sorted({f"[{low:g}, {high:g}]" for low, high in (ch.u_range for ch in config.channels)})),
     ]
+    designs = design(config)
     for key, (paper, where) in example.gains.items():
-        ours = {getattr(ch, key) if key == "epsilon" else getattr(ch.adaptation, key) for ch in config.channels}
+        ours = {getattr(ch, key) if key == "epsilon" else getattr(des.rates, key)       # the rates used, "auto" resolved
+                for ch, des in zip(config.channels, designs)}
         if ours != {paper}:
             lines.append(f"{key}: the paper's {paper:g} ({where}); here {_values(ours)}")
     if config.plant.params:

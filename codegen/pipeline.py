@@ -144,6 +144,7 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
             "observer_Ad": _matrix(des.Ad), "observer_Bd": _matrix(des.Bd),
             "surrogate_gain": des.surrogate_gain, "b": ch.b, "b_sign": ch.b_sign, "b_min": ch.b_min,
             "u_limit": list(ch.u_range), **model_gains,
+            "adaptation": _adaptation(ch, des),
         })
     fls = []
     for ch, fa, fb in zip(config.channels, ctrl.fls_a, ctrl.fls_b):
@@ -161,6 +162,16 @@ def describe(config: Config, fls_kind: str | None = None) -> dict:
             })
     return {"source": config.source, "ts": config.ts, "duration": config.duration,
             "plant": plant, "channels": channels, "fls": fls}
+
+
+def _adaptation(ch, des) -> dict:
+    """The law, the rates the controller uses (``auto``: the names of those from the design), the dead zone."""
+    ad, rates = ch.adaptation, des.rates
+    names = ("gamma_theta_a", "gamma_theta_b", "gamma_Ja", "gamma_Jb", "gamma_delta")
+    return {"law": ad.law, **{name: getattr(rates, name) for name in names},
+            "auto": [name for name in names if getattr(ad, name) is None],
+            "crossover": rates.crossover, "Hp0": des.Hp0,
+            "dead_zone": rates.dead_zone_s / des.surrogate_gain}
 
 
 def _matrix(a: np.ndarray) -> list:

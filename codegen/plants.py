@@ -67,11 +67,14 @@ PARAM_RULES: dict[str, Reader] = {"positive": positive, "non_negative": non_nega
 
 @dataclass(frozen=True)
 class Param:
-    """One model parameter: its default, rule (a key of PARAM_RULES), unit, meaning."""
+    """One model parameter: its default, rule (a key of PARAM_RULES), unit, meaning, and whether a real
+    plant's value may differ from the model's (False: a constant of nature or of the scenario, which the
+    robustness classes, :mod:`codegen.robustness`, leave alone)."""
     default: float
     rule: str
     unit: str
     meaning: str
+    uncertain: bool = True
 
     def read(self, value: Any, key: str) -> float:
         return PARAM_RULES[self.rule](value, key)
@@ -482,10 +485,11 @@ PLANT_MODELS: dict[str, BuiltinModel] = {model.name: model for model in (
         "m": Param(1.5, "positive", "kg", "robot mass"),
         "c_v": Param(0.5, "non_negative", "N s/m", "viscous friction (drivetrain and motor damping)"),
         "F_c": Param(0.3, "non_negative", "N", "Coulomb friction (rolling resistance)"),
-        "v_s": Param(0.01, "positive", "m/s", "velocity over which the Coulomb friction is smoothed"),
+        "v_s": Param(0.01, "positive", "m/s", "velocity over which the Coulomb friction is smoothed",
+                     uncertain=False),
     }, (("position", "force"),), stepper_robot),
     BuiltinModel("flexible_joint", {                  # (50), the paper's values; mu per the errata
-        "g": Param(9.8, "non_negative", "m/s^2", "gravity"),
+        "g": Param(9.8, "non_negative", "m/s^2", "gravity", uncertain=False),
         "varrho": Param(2.0, "positive", "kg", "link mass"),
         "rho": Param(2.0, "positive", "N/m", "joint stiffness"),
         "I": Param(2.0, "positive", "kg m^2", "link inertia"),
@@ -507,11 +511,11 @@ PLANT_MODELS: dict[str, BuiltinModel] = {model.name: model for model in (
         "m": Param(0.98, "positive", "kg", "pendulum mass"),
         "l": Param(1.1, "positive", "m", "pendulum length"),
         "c": Param(0.5, "positive", "1", "fraction of l at which the spring is attached (c l)"),
-        "w": Param(4.0, "real", "rad/s", "frequency of phi(t) = sin(w t), (63)"),
-        "w1": Param(2.0, "real", "rad/s", "frequency of the anchor x_1 = sin(w1 t)"),
-        "w2": Param(3.0, "real", "rad/s", "frequency of the anchor x_2 = sin(w2 t) + L"),
-        "L": Param(2.0, "real", "m", "offset of the anchor x_2"),
-        "g": Param(9.81, "non_negative", "m/s^2", "gravity"),
+        "w": Param(4.0, "real", "rad/s", "frequency of phi(t) = sin(w t), (63)", uncertain=False),
+        "w1": Param(2.0, "real", "rad/s", "frequency of the anchor x_1 = sin(w1 t)", uncertain=False),
+        "w2": Param(3.0, "real", "rad/s", "frequency of the anchor x_2 = sin(w2 t) + L", uncertain=False),
+        "L": Param(2.0, "real", "m", "offset of the anchor x_2", uncertain=False),
+        "g": Param(9.81, "non_negative", "m/s^2", "gravity", uncertain=False),
         "k": Param(1.0, "non_negative", "N/m", "spring constant"),
     }, (("x11", "u1"), ("x21", "u2")), inverted_pendulums),
 )}

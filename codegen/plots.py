@@ -128,7 +128,7 @@ def adaptation_figure(result):
         ad = ch.adaptation
         left, right = axes[c]
         left.plot(t, result.Ja[:n, c], lw=1.0, label="Ĵa")
-        if ch.fls_b is not None or ad.gamma_Jb > 0 or ad.Jb0 > 0:
+        if ch.fls_b is not None or ad.Jb0 > 0:
             left.plot(t, result.Jb[:n, c], lw=1.0, label="Ĵb")
         left.plot(t, result.delta[:n, c], lw=1.0, label="δ̂")
         if ad.bound == "projection":

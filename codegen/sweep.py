@@ -218,14 +218,19 @@ class SweepPlan:
         return self.options.variants
 
 
-def plan_sweep(path: Path, options: SweepOptions) -> SweepPlan:
-    """The runs of the grid × seeds × variants, every grid point's config parsed (ConfigError: exit 2)."""
+def read_text(path: Path) -> str:
+    """The config file's text; ConfigError (exit 2) when it cannot be read or is not UTF-8."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError("", f"cannot read: {err.strerror}") from None
     except UnicodeDecodeError:
         raise ConfigError("", "not UTF-8 text") from None
+
+
+def plan_sweep(path: Path, options: SweepOptions) -> SweepPlan:
+    """The runs of the grid × seeds × variants, every grid point's config parsed (ConfigError: exit 2)."""
+    text = read_text(path)
     source = str(Path(path).resolve())
     points = grid_points(options.vary)
     runs, outputs, undisturbed = [], None, []

@@ -113,7 +113,7 @@ def test_projection_keeps_everything_in_its_box(b_fls_controller, ys, r0):
 
 def test_leakage_bounds_a_persistent_excitation(write_config):
     cfg, ctrl = make_controller(write_config(replace={
-        "gamma_theta_a = 10.0": "gamma_theta_a = 10.0\nbound = \"leakage\"\nleakage = 5.0"}))
+        "gamma_theta_a = 10.0": "gamma_theta_a = 10.0\ngamma_Ja = 0.1\nbound = \"leakage\"\nleakage = 5.0"}))
     state = ctrl.initial_state()
     history = []
     for k in range(4000):
@@ -122,7 +122,7 @@ def test_leakage_bounds_a_persistent_excitation(write_config):
         history.append(state[0].Ja)
     # sigma-modification: Ja -> Ja0 + gamma |s| / leakage, not unbounded growth
     s = ctrl.designs[0].surrogate_gain * 0.2
-    limit = cfg.channels[0].adaptation.gamma_Ja * s / 5.0
+    limit = ctrl.designs[0].rates.gamma_Ja * s / 5.0
     assert abs(history[-1] - limit) < 0.01 * limit
     assert abs(history[-1] - history[-500]) < 1e-3 * limit
 

@@ -8,7 +8,7 @@ import scipy.linalg
 
 from codegen import pipeline
 from codegen.cli import main
-from codegen.design import companion, dc_surrogate_gain, gains_from_poles, lyapunov, polynomial_roots, zoh
+from codegen.design import companion, dc_gains, gains_from_poles, lyapunov, polynomial_roots, zoh
 
 from conftest import EXAMPLES, run_cli
 
@@ -67,12 +67,15 @@ def test_dc_surrogate_gain_matches_steady_state():
     _, lo = gains_from_poles([-40, -40])
     _, xi_o = _closed_loops(np.array([169.0, 26.0]), lo)
     po = lyapunov(xi_o, np.eye(2))
-    kappa = dc_surrogate_gain(xi_o, po)
-    # steady state of e~' = Xi_o e~ + Pi w for constant w: kappa e~_1 == e~^T Po Pi
+    hp0, h10 = dc_gains(xi_o, po)
+    kappa = hp0 / h10
+    # steady state of e~' = Xi_o e~ + Pi w for constant w: kappa e~_1 == e~^T Po Pi == H_p(0) w
     w = 3.7
     e_tilde = np.linalg.solve(-xi_o, np.array([0.0, w]))
     assert kappa > 0
     assert kappa * e_tilde[0] == pytest.approx(e_tilde @ po[:, -1], rel=1e-12)
+    assert hp0 * w == pytest.approx(e_tilde @ po[:, -1], rel=1e-12)
+    assert h10 == pytest.approx(1 / lo[-1], rel=1e-12)
 
 
 @pytest.mark.parametrize("name", ["two_link_manipulator", "inverted_pendulums"])

@@ -54,6 +54,8 @@ sets = 3
 
 [channel.adaptation]
 gamma_theta_a = 10.0
+gamma_Ja = 0.1
+gamma_delta = 0.1
 """
 POSITIVE = {"k = -2.0": "k = 2.0", "b = -2.0": "b = 2.0"}
 

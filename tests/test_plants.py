@@ -250,7 +250,8 @@ def test_describe_lists_the_parameter_schema(name):
     desc = plant(name).describe()
     assert list(desc["param_schema"]) == list(desc["params"]) == list(cls.param_schema)
     for key, entry in desc["param_schema"].items():
-        assert set(entry) == {"default", "rule", "unit", "meaning"}
+        assert set(entry) == {"default", "rule", "unit", "meaning", "uncertain"}
+        assert entry["uncertain"] is (key not in ("g", "v_s", "w", "w1", "w2", "L"))   # constants of nature or scenario
         assert entry["default"] == cls.param_schema[key].default == desc["params"][key]
         assert entry["rule"] in ("positive", "non_negative", "real") and entry["unit"] and entry["meaning"]
 
