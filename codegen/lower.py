@@ -214,7 +214,8 @@ class _ChannelBuilder:
         if rates.gamma_theta_a > 0:
             theta_frac = _theta_frac(approx_a)
             gain_theta_a_fmt, shift_a = increment_format(
-                self.fmt("gain_theta_a", declared=ts * rates.gamma_theta_a * s.range), theta_frac)
+                self.fmt("gain_theta_a", declared=ts * rates.gamma_theta_a * s.range), theta_frac,
+                f"{self.key}.adaptation.gamma_theta_a")
         fls_a = self._fls(approx_a, "a", channels, "fused" if gain_theta_a_fmt else "none", shift_a)
         gain_theta_a = None
         if gain_theta_a_fmt is not None:
@@ -226,7 +227,8 @@ class _ChannelBuilder:
             gain_theta_b_fmt, shift_b = None, 0
             if rates.gamma_theta_b > 0:      # zeta_b is kept for the update once u is known
                 gain_theta_b_fmt, shift_b = increment_format(
-                    self.fmt("gain_theta_b", declared=ts * rates.gamma_theta_b * s.range * u_max), _theta_frac(approx_b))
+                    self.fmt("gain_theta_b", declared=ts * rates.gamma_theta_b * s.range * u_max), _theta_frac(approx_b),
+                    f"{self.key}.adaptation.gamma_theta_b")
             fls_b = self._fls(approx_b, "b", channels, "after_u" if gain_theta_b_fmt else "none", shift_b)
             self._add(FLSEval(fls_b, None, "b̂ = theta_b . zeta_b (18)"))
             lo, hi = (cfg.b_min, fls_b.theta.high) if sgn > 0 else (fls_b.theta.low, -cfg.b_min)
@@ -414,17 +416,22 @@ def _theta_frac(approx: Approximator) -> int:
     return accumulator_frac(max(abs(lo), abs(hi)), f"{approx.cfg.key}.theta_range")
 
 
-def increment_format(gain: _Format, theta_frac: int) -> tuple[_Format, int]:
+def increment_format(gain: _Format, theta_frac: int, key: str) -> tuple[_Format, int]:
     """The gain g of theta += g zeta in theta's format plus x in [1, 16] fractional bits, and x.
 
     The increment g zeta (zeta in Q0.16) is then a 48-bit product with 16 + x
     more fractional bits than theta, shifted right by x into the accumulator.
     x = 16 resolves g to 2^-16 of theta's LSB; fewer when g's range needs the
     bits, 8 rather than 9 .. 15 (byte shifts are cheap on 8-bit MCUs). x >= 1
-    keeps the high-word increment below 2^30 (a g beyond theta's range
-    saturates, counted).
+    keeps the high-word increment below 2^30. A g whose range needs x < 1 (one
+    period's step larger than the consequents' whole format) would saturate
+    where the float reference does not: refused, ConfigError at ``key``.
     """
-    x = max(1, min(16, gain.frac - theta_frac))
+    if gain.frac - theta_frac < 1:
+        raise ConfigError(key, f"one period's update ts gamma |s| reaches {gain.range:.4g}, beyond the "
+                               f"consequents' box and its format (2^{30 - theta_frac:d}): lower the rate or widen "
+                               "theta_range")
+    x = min(16, gain.frac - theta_frac)
     if 8 < x < 16:
         x = 8
     return replace(gain, frac=theta_frac + x), x

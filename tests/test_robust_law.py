@@ -163,3 +163,12 @@ def test_generated_c_has_the_dead_zone(write_config, tmp_path, numeric):
     s = np.abs(result.valid(result.s)[:, 0])
     inside = np.mean(s <= design(config)[0].rates.dead_zone_s)
     assert 0.01 < inside < 0.99          # 2 std: about 95 % of the noise stays inside
+
+
+def test_a_rate_whose_step_leaves_the_box_is_refused_by_generate(write_config, tmp_path):
+    """One period's theta update beyond the consequents' format would saturate in the C and not in the
+    float reference: generate refuses it, naming the rate, and writes nothing."""
+    config = load_config(write_config(), ["channel[0].adaptation.gamma_theta_a=1e9"])
+    with pytest.raises(ConfigError, match=r"channel\[0\]\.adaptation\.gamma_theta_a: one period's update"):
+        pipeline.generate(config, tmp_path / "gen")
+    assert not (tmp_path / "gen").exists()
