@@ -32,7 +32,7 @@ from .plant_model import ChannelDynamics, PlantModel, PlantModelError, channel_d
 from .plants import PLANT_MODELS, Disturbance, Noise, read_disturbance, read_noise
 from .profile import signal_names
 from .reference import ConstantReference, Reference, read_reference
-from .validate import (Table, as_given, at_least, boolean, choice, is_real, non_negative, number,
+from .validate import (Table, as_given, at_least, boolean, c_name, choice, is_real, non_negative, number,
                        positive, range_pair, square_matrix, string, vector)
 
 if sys.version_info >= (3, 11):
@@ -363,7 +363,7 @@ def _read_compensator(table: Table) -> CompensatorConfig:
 
 def _read_channel(table: Table, index: int, names: list[str], orders: list[int]) -> ChannelConfig:
     name = names[index]
-    table.get("name", string)
+    table.get("name", string)       # read (and checked as a name) by parse_config
     n = orders[index]
     table.get("order", at_least(1), None)
     output = table.get("output", string)
@@ -599,7 +599,7 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     if not isinstance(raw_channels, list) or not raw_channels:
         raise ConfigError("channel", "expected one or more [[channel]] tables")
     tables = [Table(c, f"channel[{i}]") for i, c in enumerate(raw_channels)]
-    names = [t.get("name", string) for t in tables]
+    names = [t.get("name", c_name) for t in tables]
     for i, nm in enumerate(names):
         if names.index(nm) != i:
             raise ConfigError(f"channel[{i}].name", f"duplicate channel name {nm!r}")

@@ -31,7 +31,7 @@ import casadi as ca
 from .errors import ConfigError
 from .expressions import FUNCTIONS, parse_expression
 from .plant_model import PlantModel, PlantModelError
-from .validate import Table, as_given, number
+from .validate import NAME, Table, as_given, number
 
 
 def _names(table: Table, name: str) -> list[str]:
@@ -39,9 +39,10 @@ def _names(table: Table, name: str) -> list[str]:
     if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
         raise ConfigError(table.key(name), f"expected a non-empty list of names, got {value!r}")
     for i, v in enumerate(value):
-        if not v.isidentifier() or v in FUNCTIONS or v == "t":
-            raise ConfigError(f"{table.key(name)}[{i}]", f"{v!r} is not a usable name (an identifier, not t "
-                                                          "and not a function name)")
+        if not NAME.fullmatch(v) or v in FUNCTIONS or v == "t":
+            raise ConfigError(f"{table.key(name)}[{i}]", f"{v!r} is not a usable name (ASCII letters, digits and _, "
+                                                          "starting with a letter, at most 32; not t and not a "
+                                                          "function name)")
     if len(set(value)) != len(value):
         raise ConfigError(table.key(name), f"names repeat: {value}")
     return value
@@ -51,8 +52,9 @@ def read_params(table: Table) -> dict[str, float]:
     """A free ``params`` table: names to finite numbers."""
     params = {}
     for name in table.names():
-        if not name.isidentifier() or name in FUNCTIONS or name == "t":
-            raise ConfigError(table.key(name), "not a usable parameter name (an identifier, not t, not a function)")
+        if not NAME.fullmatch(name) or name in FUNCTIONS or name == "t":
+            raise ConfigError(table.key(name), "not a usable parameter name (ASCII letters, digits and _, starting "
+                                               "with a letter, at most 32; not t, not a function)")
         params[name] = table.get(name, number)
     return params
 
@@ -83,8 +85,9 @@ def equations_model(table: Table, params: dict[str, float]) -> PlantModel:
     if not outputs.names():
         raise ConfigError(table.key("outputs"), "expected at least one output: { name = \"expression\" }")
     for name in outputs.names():
-        if not name.isidentifier():
-            raise ConfigError(outputs.key(name), "not a usable output name (an identifier)")
+        if not NAME.fullmatch(name):
+            raise ConfigError(outputs.key(name), "not a usable output name (ASCII letters, digits and _, starting "
+                                                 "with a letter, at most 32)")
         expression = parse_expression(outputs.get(name, as_given), symbols, outputs.key(name))
         if ca.depends_on(expression, model.u_vector):
             raise ConfigError(outputs.key(name), "an output is a function of the states and t, not of an input")

@@ -46,7 +46,15 @@ def environment() -> jinja2.Environment:
                              keep_trailing_newline=True)
     env.globals.update(real=emit.real, flit=emit.flit)
     env.filters["flit"] = emit.flit
+    env.filters["c_comment"] = c_comment
     return env
+
+
+def c_comment(text: str) -> str:
+    """``text`` safe inside a C block comment: no comment delimiters, only printable ASCII (a user's file
+    name reaches the generated files' headers)."""
+    safe = "".join(ch if " " <= ch <= "~" else "?" for ch in str(text))
+    return safe.replace("*/", "*?").replace("/*", "?*")
 
 
 def _state_fields(plan: Plan, image: ImageLayout) -> list[dict]:

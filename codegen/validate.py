@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import re
 from typing import Any, Callable, Iterable
 
 from .errors import ConfigError, counted
@@ -69,6 +70,18 @@ def boolean(value: Any, key: str) -> bool:
 def string(value: Any, key: str) -> str:
     if not isinstance(value, str) or not value:
         raise ConfigError(key, f"expected a non-empty string, got {value!r}")
+    return value
+
+
+NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,31}")      # what C, CSV headers and file systems take as they are
+
+
+def c_name(value: Any, key: str) -> str:
+    """A name that reaches generated C, trace columns or file names: ASCII letters, digits and _, starting
+    with a letter, at most 32 characters (a full match: no trailing newline)."""
+    if not isinstance(value, str) or not NAME.fullmatch(value):
+        raise ConfigError(key, f"{value!r} is not a name: ASCII letters, digits and _, starting with a letter, "
+                               "at most 32 characters")
     return value
 
 
