@@ -539,12 +539,34 @@ def _check_gain_signs(plant: PlantConfig, channels: list[ChannelConfig]) -> None
                                    f"{ch.output!r} and input {ch.input!r}, {given}")
 
 
+MAX_PERIODS = 2_000_000        # of one closed loop: its trace stays within a few hundred MB
+
+
+def check_periods(duration: float, ts: float, key: str) -> int:
+    """The periods of a run of ``duration`` at ``ts``; ConfigError at ``key`` beyond MAX_PERIODS."""
+    periods = duration / ts
+    if not periods <= MAX_PERIODS:
+        raise ConfigError(key, f"{duration:g} s at ts = {ts:g} s is {periods:.3g} periods, more than "
+                               f"{MAX_PERIODS:,} (a longer ts or a shorter run)")
+    return max(1, int(round(periods)))
+
+
+def parse_toml(text: str, key: str = "") -> dict:
+    """TOML text as data; ConfigError at ``key`` when it is not TOML or nests deeper than the parser can go."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(key, f"not valid TOML: {err}") from None
+    except RecursionError:
+        raise ConfigError(key, "not valid TOML here: arrays or tables nested too deeply") from None
+
+
 def toml_value(text: str, option: str, key: str) -> Any:
     """The TOML value of ``text`` (``0.02``, ``[-5, 5]``, ``"type2"``); a ConfigError at ``option``
     naming ``key`` if it is none."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+        return parse_toml(f"v = {text}")["v"]
+    except ConfigError:
         raise ConfigError(option, f"{key}: {text!r} is not a TOML value (a string needs quotes)") from None
 
 
@@ -595,6 +617,7 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     duration = top.get("duration", positive, 10.0)
     if duration < ts:
         raise ConfigError("duration", f"{duration:g} s is shorter than one period ts = {ts:g} s")
+    check_periods(duration, ts, "duration")
     raw_channels = top.get("channel", as_given)
     if not isinstance(raw_channels, list) or not raw_channels:
         raise ConfigError("channel", "expected one or more [[channel]] tables")
@@ -626,8 +649,4 @@ def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
             raise ConfigError("", f"cannot read: {err.strerror}") from None
         except UnicodeDecodeError:
             raise ConfigError("", "not UTF-8 text") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError("", f"not valid TOML: {err}") from None
-        return parse_config(apply_overrides(data, list(overrides)), str(path))
+        return parse_config(apply_overrides(parse_toml(text), list(overrides)), str(path))

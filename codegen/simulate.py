@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config
+from .config import Config, check_periods
 from .controller import Controller, LinearController
 from .design import ChannelDesign, design
 from .errors import ConfigError, SimulationDiverged
@@ -86,7 +86,7 @@ def build_scenario(config: Config, fls_kind: str | None = None, duration: float 
     """
     designs = design(config)
     duration = config.duration if duration is None else duration
-    n_steps = max(1, int(round(duration / config.ts)))
+    n_steps = check_periods(duration, config.ts, "--duration")
     pc = config.plant
     if pc is None:
         raise ConfigError("plant", "a closed loop needs a plant model and the config has no [plant] table "

@@ -20,7 +20,6 @@ import logging
 import math
 import os
 import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,15 +28,10 @@ from typing import Iterator
 
 import numpy as np
 
-from .config import Config, apply_overrides, parse_config, toml_value
+from .config import Config, apply_overrides, parse_config, parse_toml, toml_value
 from .errors import ConfigError, RunFailed, counted
 from .fileio import atomic_write, write_json
 from .progress import Progress
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 # A variant is a set of SimulateOptions fields; adding one is one entry.
 VARIANTS: dict[str, dict] = {
@@ -177,11 +171,7 @@ def point_config(text: str, source: str, overrides: tuple[str, ...], point: tupl
 
     A bad override is a ConfigError at ``--set`` or ``--vary``; an invalid config names the key and the point.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError("", f"not valid TOML: {err}") from None
-    data = apply_overrides(data, list(overrides))
+    data = apply_overrides(parse_toml(text), list(overrides))
     try:
         data = apply_overrides(data, [f"{key}={value}" for key, value in point])
     except ConfigError as err:

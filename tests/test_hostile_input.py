@@ -1,4 +1,5 @@
-"""Names and strings that reach the generated C (issue 11, item 1): checked by full match, or made safe."""
+"""Hostile input (issue 11): names and strings that reach the generated C, checked by full match or made
+safe (item 1); configs the loader must answer in one line, not a traceback or a hang (item 5)."""
 
 import re
 
@@ -52,3 +53,19 @@ def test_c_comment_keeps_any_text_inside_a_block_comment(text):
     assert "*/" not in safe and "/*" not in safe
     assert all(" " <= ch <= "~" for ch in safe)
     assert len(safe) == len(text)
+
+
+def test_deep_nesting_and_runs_too_long_for_memory_are_one_line(write_config, tmp_path, capsys):
+    """50,000 nested brackets, duration = 1e9 s, ts = 1e-12 s, --duration 1e9: exit 2 with one line naming
+    the key, before any array is allocated."""
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 50000 + "]" * 50000 + "\n")
+    cases = [(["check", str(deep)], "nested too deeply"),
+             (["check", str(write_config(replace={"duration = 2.0": "duration = 1e9"}, name="long.toml"))], "duration: "),
+             (["check", str(write_config(replace={"ts = 0.001": "ts = 1e-12"}, name="fine.toml"))], "duration: "),
+             (["simulate", str(write_config(name="ok.toml")), "--duration", "1e9", "--out", str(tmp_path / "sim")], "--duration: ")]
+    for args, words in cases:
+        assert _exit_code(args) == 2, args
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
+    assert not (tmp_path / "sim").exists()
