@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -577,11 +578,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(Exception):
+    """SIGTERM or SIGHUP: unwind like ctrl-C, so that emulators and half-written outputs are cleaned up."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         with config_file(getattr(args, "config", None)):
             return args.func(args)
+    except _Terminated as stop:
+        print(f"it3gen: stopped by {stop}", file=sys.stderr)
+        return 128 + stop.signum
     except ConfigError as err:
         print(f"it3gen: error: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -593,6 +610,9 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:              # the reader went away (`it3gen ... | head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILED
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

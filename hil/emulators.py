@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes
 import os
 import shutil
 import signal
@@ -83,6 +84,7 @@ class Emulator:
 # ---- process hygiene ----------------------------------------------------------
 
 _live: set[subprocess.Popen] = set()
+PR_SET_PDEATHSIG = 1                                  # prctl(2)
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -150,11 +152,20 @@ def _new_log(prefix: str, log_dir: str | os.PathLike | None) -> Path:
     return Path(name)
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: the kernel sends SIGKILL when the parent dies, even by SIGKILL (Linux)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):           # not Linux: the parent's atexit and signal handlers remain
+        pass
+
+
 def _spawn(cmd: Sequence[str], log: Path, stdout=None) -> subprocess.Popen:
     with open(log, "ab") as logf:
         proc = subprocess.Popen(list(cmd), stdin=subprocess.DEVNULL,
                                 stdout=stdout if stdout is not None else logf, stderr=logf,
-                                start_new_session=True)       # own process group: killpg
+                                start_new_session=True,       # own process group: killpg
+                                preexec_fn=_die_with_parent)
     _live.add(proc)
     return proc
 

@@ -1,14 +1,20 @@
 """Hostile input (issue 11): names and strings that reach the generated C, checked by full match or made
 safe (item 1); configs the loader must answer in one line, not a traceback or a hang (item 5)."""
 
+import os
 import re
+import signal
+import subprocess
+import sys
+import time
 
+import pytest
 from hypothesis import given, strategies as st
 
 from codegen.cli import main
 from codegen.render import c_comment
 
-from conftest import EXAMPLES
+from conftest import EXAMPLES, ROOT
 
 INJECTION = 'x */\\n#define INJECTED_BY_NAME 1\\n/*'
 
@@ -69,3 +75,46 @@ def test_deep_nesting_and_runs_too_long_for_memory_are_one_line(write_config, tm
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
     assert not (tmp_path / "sim").exists()
+
+
+def _children_named(pid: int, name: str) -> list[int]:
+    """Live processes named ``name`` whose parent is ``pid`` or that were started by it (their session)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = open(f"/proc/{entry}/stat").read()
+        except OSError:
+            continue
+        comm = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()
+        if comm.startswith(name) and fields[0] != "Z" and int(fields[1]) in (pid, 1):
+            found.append(int(entry))
+    return found
+
+
+@pytest.mark.emulator
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_killing_hil_ends_its_emulator(tmp_path, sig):
+    """it3gen hil killed by SIGTERM (handled: it unwinds and stops QEMU) or SIGKILL (the kernel's parent-death
+    signal stops QEMU): no QEMU of it is left running."""
+    proc = subprocess.Popen([sys.executable, "-m", "codegen", "hil", str(EXAMPLES / "flexible_joint.toml"),
+                             "--target", "qemu-stm32f1", "--duration", "60", "--quiet", "--out", str(tmp_path / "hil")],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "stderr", "wb"),
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    qemu = []
+    while not qemu and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+        qemu = _children_named(proc.pid, "qemu-system")
+        qemu = [q for q in qemu if int(open(f"/proc/{q}/stat").read().rsplit(")", 1)[1].split()[1]) == proc.pid]
+    assert qemu, "QEMU never started"
+    os.kill(proc.pid, sig)
+    proc.wait(30)
+    time.sleep(1.0)
+    alive = [q for q in qemu if os.path.exists(f"/proc/{q}") and open(f"/proc/{q}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"]
+    assert not alive, f"QEMU {alive} still running after {sig.name}"
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 128 + signal.SIGTERM
+        assert "stopped by SIGTERM" in (tmp_path / "stderr").read_text()
