@@ -71,7 +71,8 @@ def failed_entry(variant: Variant, error: Exception) -> dict:
             "u_saturated": None, "a_error_ratio": None, "metrics": None}
 
 
-def _cells(values: list | None, fmt) -> str:
+def cells(values: list | None, fmt) -> str:
+    """One value per channel as a table cell: ``fmt`` of each, joined by " / "; "-" for none."""
     if values is None:
         return "-"
     return " / ".join("-" if v is None else fmt(v) for v in values)
@@ -99,11 +100,11 @@ def markdown(summary: dict) -> str:
              "| variant | tail RMS e | sqrt(sum e^2) | sqrt(sum u^2) | u saturated | RMS(a - â)/RMS(a) | run |",
              "|---|---|---|---|---|---|---|"]
     for name, e in summary["variants"].items():
-        lines.append(f"| {name} | {_cells(e['rms_e_tail'], lambda v: f'{v:.4g}')} "
-                     f"| {_cells(e['sqrt_sum_e2'], lambda v: f'{v:.5g}')} "
-                     f"| {_cells(e['sqrt_sum_u2'], lambda v: f'{v:.5g}')} "
-                     f"| {_cells(e['u_saturated'], lambda v: f'{100 * v:.1f}%')} "
-                     f"| {_cells(e['a_error_ratio'], lambda v: f'{v:.3g}')} | {_status(e, outputs)} |")
+        lines.append(f"| {name} | {cells(e['rms_e_tail'], lambda v: f'{v:.4g}')} "
+                     f"| {cells(e['sqrt_sum_e2'], lambda v: f'{v:.5g}')} "
+                     f"| {cells(e['sqrt_sum_u2'], lambda v: f'{v:.5g}')} "
+                     f"| {cells(e['u_saturated'], lambda v: f'{100 * v:.1f}%')} "
+                     f"| {cells(e['a_error_ratio'], lambda v: f'{v:.3g}')} | {_status(e, outputs)} |")
     lines.append("")
     lines += [f"- {name}: {e['description']}" for name, e in summary["variants"].items()]
     lines.append("- tail: the last quarter of the run; u saturated: share of the periods at a limit of u_limit")

@@ -231,11 +231,12 @@ def _print_classes(done) -> None:
 
 def cmd_sweep(args) -> int:
     if args.classes is not None:
-        if args.vary or args.seeds is not None or args.variants != ",".join(DEFAULT_VARIANTS):
+        if args.vary or args.seeds is not None or args.variants is not None:
             raise ConfigError("--classes", "builds its own scenarios and variants: drop --vary, --seeds and --variants")
         return _sweep_classes(args)
     options = SweepOptions(vary=tuple(parse_vary(item) for item in args.vary or []), seeds=args.seeds,
-                           variants=parse_variants(args.variants), duration=args.duration,
+                           variants=parse_variants(args.variants or ",".join(DEFAULT_VARIANTS)),
+                           duration=args.duration,
                            overrides=tuple(args.set or []), scheduler=args.scheduler, workers=args.workers,
                            connect_timeout=args.connect_timeout, progress=not args.quiet)
     out = Path(args.out)
@@ -506,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "quotes, e.g. --vary plant.params.m=1.2,1.5 (repeatable: the grid is the product)")
     p.add_argument("--seeds", type=_positive_int, metavar="N",
                    help="disturbance seeds 0..N-1 per grid point and variant (default: the config's seed)")
-    p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS), metavar="V1,V2,...",
+    p.add_argument("--variants", metavar="V1,V2,...",
                    help=f"of {', '.join(VARIANTS)} (default {','.join(DEFAULT_VARIANTS)})")
     p.add_argument("--duration", type=_positive_float, help="simulated time T of every run, in seconds")
     where = p.add_mutually_exclusive_group()

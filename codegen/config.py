@@ -43,6 +43,7 @@ else:  # pragma: no cover - Python 3.10
 BOUND_METHODS = ("projection", "leakage")
 ADAPTIVE_LAWS = ("robust", "paper")     # docs/design.md, "Robust adaptive laws"
 THETA_LIMIT = 1e3             # default far end of a consequent box
+U_LIMIT = 1e6                 # the control limits +-U_LIMIT of a channel that gives no u_limit
 
 
 # --------------------------------------------------------------------------
@@ -89,7 +90,7 @@ class AdaptationConfig:
     gamma_Ja: float | None
     gamma_Jb: float | None
     gamma_delta: float | None
-    law: str               # "robust" (the dead zone on s) or "paper" ((36), (38) as printed)
+    law: str               # "robust" ((38) takes |s| through a dead zone) or "paper" ((36), (38) as printed)
     dead_zone: float | None   # of the robust law, in units of the output; None: from [plant.noise]
     bound: str             # "projection" (box) or "leakage" (sigma-modification)
     leakage: float         # sigma of the leakage term, 1/s
@@ -314,9 +315,9 @@ def _rate(value: Any, key: str) -> float | None:
 def _read_adaptation(table: Table, has_b_fls: bool) -> AdaptationConfig:
     cfg = AdaptationConfig(
         gamma_theta_a=table.get("gamma_theta_a", _rate, None),
-        gamma_theta_b=table.get("gamma_theta_b", _rate, None if has_b_fls else 0.0),
+        gamma_theta_b=table.get("gamma_theta_b", _rate, None),
         gamma_Ja=table.get("gamma_Ja", _rate, None),
-        gamma_Jb=table.get("gamma_Jb", _rate, None if has_b_fls else 0.0),
+        gamma_Jb=table.get("gamma_Jb", _rate, None),
         gamma_delta=table.get("gamma_delta", _rate, None),
         law=table.get("law", choice(ADAPTIVE_LAWS), "robust"),
         dead_zone=table.get("dead_zone", non_negative, None),
@@ -393,7 +394,7 @@ def _read_channel(table: Table, index: int, names: list[str], orders: list[int])
         Qo=table.get("Qo", square_matrix(n), square_matrix(n)(1.0, "Qo")),
         epsilon=table.get("epsilon", positive, 1e-3),
         b=b, b_min=b_min, b_sign=b_sign,
-        u_range=table.get("u_limit", range_pair, (-1e6, 1e6)),
+        u_range=table.get("u_limit", range_pair, (-U_LIMIT, U_LIMIT)),
         fls_a=fls_a, fls_b=fls_b,
         adaptation=_read_adaptation(table.section("adaptation"), fls_b is not None),
         compensator=_read_compensator(table.section("compensator")),

@@ -35,13 +35,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .config import ChannelConfig, Config
+from .config import U_LIMIT, ChannelConfig, Config
 from .errors import ConfigError
 
 PHASE_LAG = math.radians(45.0)   # of H_1 = 1 / (observer polynomial) at the adaptation crossover
 INTEGRAL_SHARE = 0.25         # adaptation crossover at most this share of the slowest controller pole
 DEAD_ZONE_STDS = 2.0          # dead zone on e~_1 in standard deviations of the output's measurement noise
-U_LIMIT_DEFAULT = 1e6         # the config's control limits when it gives none (config.py)
 
 
 def companion(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,26 +187,23 @@ def adaptation_rates(ch: ChannelConfig, hp0: float, kappa: float, controller_pol
     ad = ch.adaptation
     omega = min(min(abs(p) for p in observer_poles) * math.tan(PHASE_LAG / ch.order),
                 INTEGRAL_SHARE * min(abs(p) for p in controller_poles))
-    u_limit = max(abs(v) for v in ch.u_range)
-    if ad.gamma_theta_b is None and u_limit >= U_LIMIT_DEFAULT:
-        raise ConfigError(f"{ch.key}.adaptation.gamma_theta_b",
-                          "the design's rate of theta_b is gamma_theta_a / u_limit^2: give the channel's u_limit "
-                          "or gamma_theta_b")
-    theta_a = omega / (hp0 * peak_zeta_square(ch.fls_a.fls)) if ad.gamma_theta_a is None else ad.gamma_theta_a
-
-    def rate(given: float | None, auto: float) -> float:
-        return auto if given is None else given
-
+    zeta_a = peak_zeta_square(ch.fls_a.fls)
+    theta_a = omega / (hp0 * zeta_a) if ad.gamma_theta_a is None else ad.gamma_theta_a
+    theta_b = ad.gamma_theta_b                  # 0 without fls_b (config.py)
+    if theta_b is None:                         # theta_b's loop gain has u^2
+        u_limit = max(abs(v) for v in ch.u_range)
+        if u_limit >= U_LIMIT:
+            raise ConfigError(f"{ch.key}.adaptation.gamma_theta_b",
+                              "the design's rate of theta_b is over u_limit^2: give the channel's u_limit "
+                              "or gamma_theta_b")
+        theta_b = omega / (hp0 * peak_zeta_square(ch.fls_b.fls) * u_limit ** 2)
     if ad.law == "paper":
         dead_zone = 0.0
     else:
         dead_zone = DEAD_ZONE_STDS * noise_std if ad.dead_zone is None else ad.dead_zone
-    theta_b = theta_a / u_limit ** 2 if ch.fls_b is None else (
-        omega / (hp0 * peak_zeta_square(ch.fls_b.fls) * u_limit ** 2))
-    # the bounds (38): "auto" leaves them at their initial values (docs/design.md, "Rates from the design")
-    return AdaptationRates(theta_a, rate(ad.gamma_theta_b, theta_b), rate(ad.gamma_Ja, 0.0),
-                           rate(ad.gamma_Jb, 0.0), rate(ad.gamma_delta, 0.0), kappa * dead_zone,
-                           theta_a * hp0 * peak_zeta_square(ch.fls_a.fls))
+    # the bounds (38): "auto" (None) leaves them at their initial values (docs/design.md, "Rates from the design")
+    return AdaptationRates(theta_a, theta_b, ad.gamma_Ja or 0.0, ad.gamma_Jb or 0.0, ad.gamma_delta or 0.0,
+                           kappa * dead_zone, theta_a * hp0 * zeta_a)
 
 
 def design_channel(ch: ChannelConfig, ts: float, noise_std: float = 0.0) -> ChannelDesign:

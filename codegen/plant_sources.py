@@ -31,7 +31,14 @@ import casadi as ca
 from .errors import ConfigError
 from .expressions import FUNCTIONS, parse_expression
 from .plant_model import PlantModel, PlantModelError
-from .validate import NAME, Table, as_given, number
+from .validate import Table, as_given, c_name, number
+
+
+def _usable(name: str, key: str, what: str) -> str:
+    """A plant's ``what`` name: a name as :func:`codegen.validate.c_name` takes it, not t, not a function."""
+    if name in FUNCTIONS or name == "t":
+        raise ConfigError(key, f"{name!r} is not a usable {what} name (t and the function names are taken)")
+    return c_name(name, key)
 
 
 def _names(table: Table, name: str) -> list[str]:
@@ -39,10 +46,7 @@ def _names(table: Table, name: str) -> list[str]:
     if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
         raise ConfigError(table.key(name), f"expected a non-empty list of names, got {value!r}")
     for i, v in enumerate(value):
-        if not NAME.fullmatch(v) or v in FUNCTIONS or v == "t":
-            raise ConfigError(f"{table.key(name)}[{i}]", f"{v!r} is not a usable name (ASCII letters, digits and _, "
-                                                          "starting with a letter, at most 32; not t and not a "
-                                                          "function name)")
+        _usable(v, f"{table.key(name)}[{i}]", name[:-1])
     if len(set(value)) != len(value):
         raise ConfigError(table.key(name), f"names repeat: {value}")
     return value
@@ -52,10 +56,7 @@ def read_params(table: Table) -> dict[str, float]:
     """A free ``params`` table: names to finite numbers."""
     params = {}
     for name in table.names():
-        if not NAME.fullmatch(name) or name in FUNCTIONS or name == "t":
-            raise ConfigError(table.key(name), "not a usable parameter name (ASCII letters, digits and _, starting "
-                                               "with a letter, at most 32; not t, not a function)")
-        params[name] = table.get(name, number)
+        params[_usable(name, table.key(name), "parameter")] = table.get(name, number)
     return params
 
 
@@ -85,9 +86,7 @@ def equations_model(table: Table, params: dict[str, float]) -> PlantModel:
     if not outputs.names():
         raise ConfigError(table.key("outputs"), "expected at least one output: { name = \"expression\" }")
     for name in outputs.names():
-        if not NAME.fullmatch(name):
-            raise ConfigError(outputs.key(name), "not a usable output name (ASCII letters, digits and _, starting "
-                                                 "with a letter, at most 32)")
+        _usable(name, outputs.key(name), "output")
         expression = parse_expression(outputs.get(name, as_given), symbols, outputs.key(name))
         if ca.depends_on(expression, model.u_vector):
             raise ConfigError(outputs.key(name), "an output is a function of the states and t, not of an input")

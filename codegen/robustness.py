@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .ablation import cells
 from .config import Config
 from .errors import ConfigError
 from .fileio import atomic_write, write_json
@@ -90,13 +91,12 @@ def nominal_sizes(config: Config) -> Nominal:
     """The nominal frozen run's sizes (:class:`Nominal`). A channel whose reference does not move (a
     regulator) takes the range of its output instead, a tenth of its slowest controller pole as its
     frequency, and no cap on r^(n)."""
-    from .design import design
     from .pipeline import SimulateOptions, simulate
     result = simulate(config, None, SimulateOptions(freeze_adaptation=True), plots=False)
     refs = result.scenario.references
     u, y = result.valid(result.u), result.valid(result.y_true)
     y_range, y_mean, freq, peak = [], [], [], []
-    for c, (R, des) in enumerate(zip(refs, design(config))):
+    for c, (R, des) in enumerate(zip(refs, result.scenario.designs)):
         r, dr = R[:, 0], R[:, 1]
         spread = float(np.sqrt(np.mean((r - r.mean()) ** 2)))
         y_mean.append(float(r.mean()))
@@ -111,52 +111,57 @@ def nominal_sizes(config: Config) -> Nominal:
     return Nominal(y_range, y_mean, [float(np.sqrt(np.mean(u[:, c] ** 2))) for c in range(u.shape[1])], freq, peak)
 
 
+def plant_params(config: Config) -> dict[str, float]:
+    """Every parameter of the config's plant with its value: a built-in model's defaults under the config's."""
+    builtin = PLANT_MODELS.get(config.plant.model)
+    return (builtin.defaults() if builtin else {}) | config.plant.params
+
+
 def uncertain_params(config: Config, hold: tuple[str, ...] = ()) -> dict[str, float]:
     """The plant's parameters a mismatch scenario scales, with their nominal values: all but the model's
     constants, ``hold`` and those at 0."""
     builtin = PLANT_MODELS.get(config.plant.model)
-    values = (builtin.defaults() | config.plant.params) if builtin else dict(config.plant.params)
     constant = {name for name, p in builtin.param_schema.items() if not p.uncertain} if builtin else set()
-    return {name: value for name, value in values.items() if name not in constant and name not in hold and value}
+    return {name: value for name, value in plant_params(config).items()
+            if name not in constant and name not in hold and value}
 
 
 def _toml(value) -> str:
+    """A number, string, list or table (inline) as TOML text, for an override."""
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{key} = {_toml(v)}" for key, v in value.items()) + " }"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, int):
+        return str(value)
     return repr(float(value))
 
 
 def _pole_overrides(config: Config) -> tuple[tuple[str, str], ...]:
-    """The controller poles at a third: the poles, or the gains Kc of the slower polynomial."""
+    """The controller poles at a third: the poles (a complex pair as [re, im], as the config gives it), or
+    the gains Kc of the slower polynomial."""
     overrides = []
     for i, ch in enumerate(config.channels):
-        if ch.controller_poles is not None:
-            poles = [p * POLE_FACTOR for p in ch.controller_poles]
-            if all(p.imag == 0 for p in poles):
-                overrides.append((f"channel[{i}].controller_poles", _toml([p.real for p in poles])))
-                continue
-        # k_j multiplies e_j: s^n + k_n s^(n-1) + .. + k_1 with roots p / 3 has k_j / 3^(n - j + 1)
-        n = ch.order
-        kc = [float(k) * POLE_FACTOR ** (n - j) for j, k in enumerate(ch.Kc)]
-        overrides.append((f"channel[{i}].Kc", _toml(kc)))
+        if ch.controller_poles is not None:     # a real pole as a number, a complex pair once as [re, im]
+            poles = [p.real * POLE_FACTOR if p.imag == 0 else [p.real * POLE_FACTOR, p.imag * POLE_FACTOR]
+                     for p in ch.controller_poles if p.imag >= 0]
+            overrides.append((f"channel[{i}].controller_poles", _toml(poles)))
+        else:
+            # k_j multiplies e_j: s^n + k_n s^(n-1) + .. + k_1 with roots p / 3 has k_j / 3^(n - j + 1)
+            kc = [float(k) * POLE_FACTOR ** (ch.order - j) for j, k in enumerate(ch.Kc)]
+            overrides.append((f"channel[{i}].Kc", _toml(kc)))
     return tuple(overrides)
-
-
-def _disturbance_override(nominal: Nominal) -> tuple[str, str]:
-    """A constant input disturbance (gaussian, variance 0) of DISTURBANCE_SHARE x RMS(u), the smallest channel's."""
-    mean = DISTURBANCE_SHARE * min(nominal.u_rms)
-    return "plant.disturbance", f'{{ kind = "gaussian", variance = 0.0, mean = {mean!r} }}'
 
 
 def _sine_overrides(config: Config, nominal: Nominal, factor: float) -> tuple[tuple[str, str], ...]:
     overrides = []
     for i, ch in enumerate(config.channels):
         w = factor * nominal.mean_frequency[i]
-        amplitude = nominal.y_range[i] / 2
-        amplitude = min(amplitude, nominal.peak_rn[i] / w ** ch.order)
-        offset = nominal.y_mean[i]
-        overrides.append((f"channel[{i}].reference",
-                          f'{{ kind = "sine", amplitude = {amplitude!r}, frequency = {w!r}, offset = {offset!r} }}'))
+        amplitude = min(nominal.y_range[i] / 2, nominal.peak_rn[i] / w ** ch.order)
+        overrides.append((f"channel[{i}].reference", _toml({"kind": "sine", "amplitude": amplitude, "frequency": w,
+                                                            "offset": nominal.y_mean[i]})))
     return tuple(overrides)
 
 
@@ -170,12 +175,15 @@ def scenarios(config: Config, nominal: Nominal, classes: tuple[str, ...] = CLASS
                 out.append(ClassScenario("mismatch", f"{name} x{factor:g}",
                                          ((f"plant.params.{name}", repr(value * factor)),)))
     if "noise" in classes:
-        std = [NOISE_SHARE * r for r in nominal.y_range]
-        out.append(ClassScenario("noise", f"std {', '.join(f'{v:.3g}' for v in std)}", (
-            ("plant.noise", f'{{ kind = "gaussian", std = {{ {", ".join(f"{ch.output} = {v!r}" for ch, v in zip(config.channels, std))} }}, seed = {NOISE_SEED} }}'),)))
+        std = {ch.output: NOISE_SHARE * r for ch, r in zip(config.channels, nominal.y_range)}
+        noise = {"kind": "gaussian", "std": std, "seed": NOISE_SEED}
+        out.append(ClassScenario("noise", f"std {', '.join(f'{v:.3g}' for v in std.values())}",
+                                 (("plant.noise", _toml(noise)),)))
     if "disturbance" in classes:
-        key, value = _disturbance_override(nominal)
-        out.append(ClassScenario("disturbance", f"d = {DISTURBANCE_SHARE * min(nominal.u_rms):.3g}", ((key, value),)))
+        # constant: gaussian with variance 0, of DISTURBANCE_SHARE x RMS(u) of the smallest channel
+        mean = DISTURBANCE_SHARE * min(nominal.u_rms)
+        disturbance = {"kind": "gaussian", "variance": 0.0, "mean": mean}
+        out.append(ClassScenario("disturbance", f"d = {mean:.3g}", (("plant.disturbance", _toml(disturbance)),)))
     if "soft_poles" in classes:
         out.append(ClassScenario("soft_poles", "controller poles / 3", _pole_overrides(config)))
     for factor in SINE_FACTORS:
@@ -197,7 +205,7 @@ def class_runs(config_text: str, source: str, overrides: tuple[str, ...], durati
     return runs
 
 
-def verdicts(cases: list[ClassScenario], rows: list[dict], n_outputs: int) -> list[dict]:
+def verdicts(cases: list[ClassScenario], rows: list[dict]) -> list[dict]:
     """Per scenario: the tail RMS e of each variant, adaptive / frozen per channel, and whether it holds."""
     by_case = {}
     for row in rows:
@@ -251,9 +259,8 @@ def run_classes(path: Path, out: Path, options: SweepOptions, classes: tuple[str
     config = point_config(text, source, options.overrides, ())
     if config.plant is None:
         raise ConfigError("plant", "the robustness classes simulate the closed loop: the config has no [plant] table")
-    params = uncertain_params(config)
-    missing = [name for name in hold if name not in params and name not in (config.plant.params or {})]
-    if missing and PLANT_MODELS.get(config.plant.model) is None:
+    missing = [name for name in hold if name not in plant_params(config)]
+    if missing:
         raise ConfigError("--hold", f"the plant has no parameter {missing[0]!r}")
     nominal = nominal_sizes(config)
     cases = scenarios(config, nominal, classes, hold)
@@ -262,7 +269,7 @@ def run_classes(path: Path, out: Path, options: SweepOptions, classes: tuple[str
     runs = class_runs(text, source, options.overrides, options.duration, cases)
     start = time.perf_counter()
     rows, where = execute(runs, options, f"classes {Path(path).name}")
-    table = verdicts(cases, rows, len(config.channels))
+    table = verdicts(cases, rows)
     result = ClassResult(source, [ch.name for ch in config.channels], nominal, table, where,
                          time.perf_counter() - start, [])
     out = Path(out)
@@ -277,12 +284,12 @@ def run_classes(path: Path, out: Path, options: SweepOptions, classes: tuple[str
 
 
 def _cells(values: list | None) -> str:
-    return "-" if values is None else " / ".join("-" if v is None else f"{v:.3g}" for v in values)
+    return cells(values, lambda v: f"{v:.3g}")
 
 
 def markdown(result: ClassResult) -> str:
     """The class table: every scenario, the tail RMS e of each variant, adaptive / frozen, the verdict."""
-    lines = [f"| class | scenario | criterion | type-3 | frozen | type-3 / frozen | bias | type-1 | holds |",
+    lines = ["| class | scenario | criterion | type-3 | frozen | type-3 / frozen | bias | type-1 | holds |",
              "|---|---|---|---|---|---|---|---|---|"]
     for e in result.table:
         rms = e["rms_e_tail"]

@@ -85,13 +85,13 @@ def test_verdicts_apply_each_class_criterion():
     rows = [_row(mismatch, "type3", [1.2]), _row(mismatch, "frozen", [1.0]),
             _row(disturbance, "type3", [0.34]), _row(disturbance, "frozen", [1.0]),
             _row(lost, "type3", [0.1], "lost"), _row(lost, "frozen", [1.0])]
-    table = rb.verdicts([mismatch, disturbance, lost], rows, 1)
+    table = rb.verdicts([mismatch, disturbance, lost], rows)
     assert [e["holds"] for e in table] == [True, False, False]
     assert table[0]["ratio"] == pytest.approx([1.2])
     assert table[1]["why"] == "ratio 0.34"
     assert table[2]["why"] == "adaptive run lost"
     failed = rb.verdicts([mismatch], [result_row(Run(0, mismatch.overrides, "type3", 0, "", "", (), None),
-                                                 error="RuntimeError: boom")], 1)
+                                                 error="RuntimeError: boom")])
     assert not failed[0]["holds"] and "boom" in failed[0]["why"]
 
 
@@ -147,3 +147,12 @@ def test_the_flexible_joint_holds_its_noise_disturbance_and_soft_pole_classes(tm
         assert entry["holds"], entry
     ratios = {e["class"]: e["ratio"][0] for e in done.table}
     assert ratios["noise"] <= 1.25 and ratios["disturbance"] <= 1 / 3 and ratios["soft_poles"] <= 1 / 3
+
+
+def test_soft_poles_keep_a_complex_pair_as_a_pair(write_config):
+    """Controller poles given as a complex pair [re, im] go to a third as a pair, in the config's form."""
+    path = write_config(replace={"controller_poles = [-5, -5]": "controller_poles = [[-6.0, 3.0]]"})
+    (case,) = rb.scenarios(load_config(path), NOMINAL, ("soft_poles",))
+    soft = _config(path, [f"{k}={v}" for k, v in case.overrides])
+    assert sorted(design(soft)[0].controller_poles, key=lambda p: p.imag) == [pytest.approx(-2 - 1j),
+                                                                              pytest.approx(-2 + 1j)]
