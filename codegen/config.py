@@ -17,6 +17,7 @@ adds the file, and the CLI prints both on one line and exits with status 2.
 from __future__ import annotations
 
 import copy
+import math
 import re
 import sys
 from dataclasses import dataclass, field, replace
@@ -39,6 +40,17 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
+
+# Limits on every size and count of a design file, so that reading and checking it takes seconds
+# whatever it holds (issue 11); each is far beyond what a microcontroller's controller can use.
+MAX_CONFIG_BYTES = 1 << 20    # of the file itself
+MAX_CHANNELS = 16
+MAX_ORDER = 8                 # of a channel (without a plant; with one, the model's relative degree)
+MAX_FLS_INPUTS = 12
+MAX_SETS = 32                 # per FLS input
+MAX_RULES = 4096              # per FLS: the product of its sets
+MAX_SLICES = 16               # sigma levels of a type-3 FLS
+MAX_SUBSTEPS = 1000           # RK4 steps of the plant per period
 
 BOUND_METHODS = ("projection", "leakage")
 ADAPTIVE_LAWS = ("robust", "paper")     # docs/design.md, "Robust adaptive laws"
@@ -195,6 +207,8 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
     raw_inputs = table.get("inputs", as_given)
     if not isinstance(raw_inputs, list) or not raw_inputs:
         raise ConfigError(table.key("inputs"), "expected a non-empty list of input tables")
+    if len(raw_inputs) > MAX_FLS_INPUTS:
+        raise ConfigError(table.key("inputs"), f"{len(raw_inputs)} inputs, more than {MAX_FLS_INPUTS}")
     inputs = [_read_fls_input(Table(item, f"{table.key('inputs')}[{i}]"), channel_index, channel_names, orders)
               for i, item in enumerate(raw_inputs)]
     n = len(inputs)
@@ -216,6 +230,7 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
     # Paper, Examples 3-4: centers -1, 0, 1 with upper/lower widths 0.8/0.4,
     # i.e. 0.8 and 0.4 times the spacing of the centers (one width per input).
     n_sets = [len(c) if isinstance(c, list) else 1 for c in centers]
+    _check_rule_count(n_sets, table.key("centers" if table.has("centers") else "sets"))
     spacing = [2.0 / (p - 1) if p > 1 else 1.0 for p in n_sets]
     spec = {
         "kind": table.get("kind", as_given, "type3"),
@@ -224,6 +239,8 @@ def _read_fls(table: Table, function: str, channel_index: int, channel_names: li
         "upper_width": table.get("upper_width", as_given, [0.8 * d for d in spacing]),
         "sigma": table.get("sigma", as_given, DEFAULT_SIGMA),
     }
+    if isinstance(spec["sigma"], list) and len(spec["sigma"]) > MAX_SLICES:
+        raise ConfigError(table.key("sigma"), f"{len(spec['sigma'])} slices, more than {MAX_SLICES}")
     try:
         fls = IT3FLS.from_spec(spec)
     except ConfigError as err:
@@ -269,14 +286,27 @@ def _b_box(table: Table, b_min: float) -> tuple[float, tuple[float, float]]:
 
 
 def _set_counts(n: int) -> Callable[[Any, str], list[int]]:
-    """Sets per input of an FLS with n inputs: one count for all, or a list of one per input; each >= 2."""
+    """Sets per input of an FLS with n inputs: one count for all, or a list of one per input; each in
+    2 .. MAX_SETS."""
+    count = at_least(2, MAX_SETS)
+
     def read(value: Any, key: str) -> list[int]:
         if not isinstance(value, list):
-            return [at_least(2)(value, key)] * n
+            return [count(value, key)] * n
         if len(value) != n:
             raise ConfigError(key, f"expected one count per input ({n}), got {len(value)}")
-        return [at_least(2)(v, f"{key}[{i}]") for i, v in enumerate(value)]
+        return [count(v, f"{key}[{i}]") for i, v in enumerate(value)]
     return read
+
+
+def _check_rule_count(n_sets: list[int], key: str) -> None:
+    """At most MAX_SETS sets per input and MAX_RULES rules (their product) in one FLS."""
+    for i, p in enumerate(n_sets):
+        if p > MAX_SETS:
+            raise ConfigError(key, f"input {i} has {p} sets, more than {MAX_SETS}")
+    rules = math.prod(n_sets)
+    if rules > MAX_RULES:
+        raise ConfigError(key, f"sets {n_sets} make {rules:,} rules, more than {MAX_RULES:,}")
 
 
 def _read_fls_input(table: Table, own: int, names: list[str], orders: list[int]) -> FLSInput:
@@ -451,7 +481,7 @@ def read_plant(value: Any, key: str, base_dir: Path = Path(".")) -> PlantConfig:
     cfg = PlantConfig(
         model=model, params=params,
         initial_state=table.get("initial_state", _state_vector(dynamics.states), None),
-        substeps=table.get("substeps", at_least(1), 4),
+        substeps=table.get("substeps", at_least(1, MAX_SUBSTEPS), 4),
         disturbance=table.get("disturbance", lambda v, k: read_disturbance(v, k, dynamics.inputs), Disturbance()),
         noise=table.get("noise", lambda v, k: read_noise(v, k, list(dynamics.outputs)), Noise()),
         dynamics=dynamics, fingerprint=fingerprint,
@@ -508,7 +538,7 @@ def _orders(tables: list[Table], plant: PlantConfig | None) -> list[int]:
             if not t.has("order"):
                 raise ConfigError(t.key("order"), "is required without a [plant] (with one, it is the "
                                                   "relative degree of the model)")
-            orders.append(t.get("order", at_least(1)))
+            orders.append(t.get("order", at_least(1, MAX_ORDER)))
             continue
         ch = plant.channels[i]
         given = t.get("order", at_least(1), None)
@@ -622,6 +652,8 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     raw_channels = top.get("channel", as_given)
     if not isinstance(raw_channels, list) or not raw_channels:
         raise ConfigError("channel", "expected one or more [[channel]] tables")
+    if len(raw_channels) > MAX_CHANNELS:
+        raise ConfigError("channel", f"{len(raw_channels)} channels, more than {MAX_CHANNELS}")
     tables = [Table(c, f"channel[{i}]") for i, c in enumerate(raw_channels)]
     names = [t.get("name", c_name) for t in tables]
     for i, nm in enumerate(names):
@@ -645,9 +677,14 @@ def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
     path = Path(path)
     with config_file(str(path)):
         try:
-            text = path.read_text(encoding="utf-8")
+            with path.open("rb") as f:
+                data = f.read(MAX_CONFIG_BYTES + 1)      # at most: the path may be a device or a pipe
         except OSError as err:
             raise ConfigError("", f"cannot read: {err.strerror}") from None
-        except UnicodeDecodeError:
-            raise ConfigError("", "not UTF-8 text") from None
+        if len(data) > MAX_CONFIG_BYTES:
+            raise ConfigError("", f"more than {MAX_CONFIG_BYTES:,} bytes, beyond any design file")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise ConfigError("", f"not UTF-8 text (byte {err.start:,} is 0x{data[err.start]:02x})") from None
         return parse_config(apply_overrides(parse_toml(text), list(overrides)), str(path))

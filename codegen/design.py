@@ -30,7 +30,9 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 import scipy.linalg
@@ -211,8 +213,13 @@ def design_channel(ch: ChannelConfig, ts: float, noise_std: float = 0.0) -> Chan
     (``noise_std``: of its output's measurement noise, which sizes the dead zone)."""
     n = ch.order
     xi, pi, psi = companion(n)
-    kc = np.array(ch.Kc) if ch.Kc is not None else gains_from_poles(ch.controller_poles)[0]
-    lo = np.array(ch.Lo) if ch.Lo is not None else gains_from_poles(ch.observer_poles)[1]
+    key_c = "Kc" if ch.Kc is not None else "controller_poles"
+    key_o = "Lo" if ch.Lo is not None else "observer_poles"
+    with np.errstate(all="ignore"):          # a design beyond double precision is refused by _check_finite
+        kc = np.array(ch.Kc) if ch.Kc is not None else gains_from_poles(ch.controller_poles)[0]
+        lo = np.array(ch.Lo) if ch.Lo is not None else gains_from_poles(ch.observer_poles)[1]
+    _check_finite(ch, key_c, kc)
+    _check_finite(ch, key_o, lo)
     xi_c = xi - np.outer(pi, kc)
     xi_o = xi - np.outer(lo, psi)
     if not _is_hurwitz(xi_c):
@@ -223,15 +230,38 @@ def design_channel(ch: ChannelConfig, ts: float, noise_std: float = 0.0) -> Chan
     for name, q in (("Qc", qc), ("Qo", qo)):
         if not np.allclose(q, q.T) or np.min(np.linalg.eigvalsh(0.5 * (q + q.T))) <= 0:
             raise ConfigError(f"{ch.key}.{name}", "must be symmetric positive definite")
-    pc, po = lyapunov(xi_c, qc), lyapunov(xi_o, qo)
-    ad, bd = zoh(xi_c - np.outer(lo, psi), lo, ts)
-    hp0, h10 = dc_gains(xi_o, po)
+    pc = _solved(ch, key_c, lambda: lyapunov(xi_c, qc))
+    po = _solved(ch, key_o, lambda: lyapunov(xi_o, qo))
+    ad, bd = _solved(ch, key_o, lambda: zoh(xi_c - np.outer(lo, psi), lo, ts))
+    hp0, h10 = _solved(ch, key_o, lambda: dc_gains(xi_o, po))
     kappa = ch.compensator.surrogate_gain or hp0 / h10
     poles_c = ch.controller_poles or polynomial_roots(np.concatenate(([1.0], kc[::-1])))
     poles_o = ch.observer_poles or polynomial_roots(np.concatenate(([1.0], lo)))
     rates = adaptation_rates(ch, hp0, kappa, poles_c, poles_o, noise_std)
     return ChannelDesign(ch.name, n, kc, lo, qc, qo, pc, po, xi_c, xi_o, ad, bd, kappa, pc @ lo,
                          list(poles_c), list(poles_o), hp0, rates)
+
+
+def _solved(ch: ChannelConfig, key: str, solve: Callable[[], Any]) -> Any:
+    """What ``solve`` returns, refused (ConfigError at the channel's ``key``) when it is not finite or the
+    solver warns that it is not accurate (poles nearly on the imaginary axis, or far beyond ts)."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        try:
+            result = solve()
+        except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, RuntimeWarning):
+            result = math.nan
+    parts = result if isinstance(result, tuple) else (result,)
+    _check_finite(ch, key, np.concatenate([np.ravel(p) for p in parts]))
+    return result
+
+
+def _check_finite(ch: ChannelConfig, key: str, values) -> None:
+    """ConfigError at the channel's ``key`` when a quantity of its design is not a finite double."""
+    if not np.all(np.isfinite(np.asarray(values, dtype=complex))):
+        raise ConfigError(f"{ch.key}.{key}", "the design is beyond double precision (gains, Lyapunov matrices "
+                                             "or the discrete observer): poles or gains too far from 0, or too near "
+                                             "the imaginary axis")
 
 
 def _fmt(values: np.ndarray) -> str:

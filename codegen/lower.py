@@ -43,6 +43,7 @@ from .ranges import SignalRanges
 
 DEFAULT_HEADROOM = 4.0
 LEVEL_HEADROOM = 8            # each level's contribution to zeta (Q0.32) is shifted right by this
+INPUT_REACH_BITS = 24         # an FLS input's range / scale within 2^-24 .. 2^24: 1/scale and signal/scale fit
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,7 @@ class _ChannelBuilder:
         names = [t[2] if len(t) == 3 else "" for t in terms if t[0] != 0.0]
         terms = [(t[0], t[1]) for t in terms if t[0] != 0.0]
         bound = sum(abs(c) * s.range for c, s in terms) or 1.0
+        self._check_fits_int64(f, bound, [abs(c) * s.range for c, s in terms], names, comment)
         acc_frac = min(61 - (math.floor(math.log2(bound)) + 1), f.frac + 24)
         shifted = [None if power_of_two(c) is None else s.frac - power_of_two(c) for c, s in terms]
         products = [s.frac + const_bits(c) - 32 for (c, s), sf in zip(terms, shifted) if sf is None]
@@ -151,7 +153,22 @@ class _ChannelBuilder:
         self._add(LinComb(out, tuple(rendered), acc_frac, acc_frac - f.frac, clamp, comment))
         return out
 
+    def _check_fits_int64(self, f: _Format, bound: float, parts: list[float], names: list[str],
+                          comment: str) -> None:
+        """The accumulator of a signal formed from terms reaching ``bound`` in all holds it in f's format:
+        bound 2^frac < 2^62, else the C would need an integer wider than int64_t (ConfigError naming the
+        signal and its largest term)."""
+        if bound * 2.0 ** f.frac < 2.0 ** 62:
+            return
+        largest = max(range(len(parts)), key=lambda i: parts[i]) if parts else 0
+        culprit = f", mostly {names[largest]}" if parts and names[largest] else ""
+        raise ConfigError(self.key, f"signal {f.name[len(f'c{self.c}_'):]} ({comment}): its terms reach "
+                                    f"{bound:.4g}{culprit}, more than a 64-bit integer holds in its format "
+                                    f"(range +-{f.range:.4g}): a constant of the config is out of proportion")
+
     def mul(self, f: _Format, a: Signal, b: Signal, comment: str, negate: bool = False) -> Signal:
+        if a.frac + b.frac < f.frac:         # the product is shifted left into f
+            self._check_fits_int64(f, a.range * b.range, [], [], comment)
         out = f.signal(bounds.product_error(a, b, 2.0 ** -f.frac))
         self._add(Mul(out, a, b, a.frac + b.frac - f.frac, negate, comment))
         return out
@@ -286,6 +303,8 @@ class _ChannelBuilder:
             b_den_inv = self._recip(self.fmt("b_den_inv", declared=1.0 / (cfg.b_min + cfg.epsilon)), b_den,
                                     f"1 / ({mag} + eps)")
             u = u_fmt.signal()
+            if numerator.frac + b_den_inv.frac < u.frac:
+                self._check_fits_int64(u_fmt, numerator.range * b_den_inv.range, [], [], "u (23)")
             self._add(MulClamp(u, numerator, b_den_inv, numerator.frac + b_den_inv.frac - u.frac, sgn < 0, u_lo, u_hi,
                                f"u = {neg}(..) / ({mag} + eps), control limits (23)"))
 
@@ -392,20 +411,27 @@ class _ChannelBuilder:
             inv_wl_q=tuple(q_literal(v, iw_frac) for v in inv_wl),
             beta_q=tuple(q_literal(v, MF_BITS) for v in beta),
             weight_q=tuple(q_literal(v, WEIGHT_FRAC) for v in weight),
-            inputs=tuple(self._fls_input(inp, channels) for inp in approx.inputs), theta=theta,
+            inputs=tuple(self._fls_input(inp, channels, f"{approx.cfg.key}.inputs[{i}].scale")
+                         for i, inp in enumerate(approx.inputs)), theta=theta,
             iw_frac=iw_frac, t_frac=t_frac, n_b=f.n_inputs // 2, level_headroom=LEVEL_HEADROOM,
             zeta_error=zeta_error, out=out,
             max_active=f.n_rules if self.context.fls_eval == "dense" else 2 ** f.n_inputs,
             update=update, update_shift=update_shift)
 
     @staticmethod
-    def _fls_input(inp, channels: list["_ChannelBuilder"]) -> FLSInput:
+    def _fls_input(inp, channels: list["_ChannelBuilder"], key: str) -> FLSInput:
         """x̂ of a channel (formed before any FLS runs) or its previous control, divided by the scale."""
         owner = channels[inp.channel]
         signal = owner.xhat[inp.state] if inp.source == "state" else owner.u_prev
         inv_scale = 1.0 / inp.scale
         k_frac = const_bits(inv_scale)
         pf = k_frac + signal.frac - 32
+        reach = signal.range * inv_scale         # the largest |signal| / scale
+        if not 2.0 ** -INPUT_REACH_BITS <= reach <= 2.0 ** INPUT_REACH_BITS:
+            raise ConfigError(key, f"{inp.label} / {inp.scale:g} reaches {reach:.4g} over the signal's range "
+                                   f"+-{signal.range:.4g}, outside 2^-{INPUT_REACH_BITS} .. 2^{INPUT_REACH_BITS}, "
+                                   "where 1/scale and the product fit the C's integers: give a scale near the "
+                                   "signal's range")
         return FLSInput(signal, inp.label, inv_scale, q_literal(inv_scale, k_frac), k_frac, pf,
                         wide=pf >= UNIT_FRAC or pf < 8)
 

@@ -48,17 +48,19 @@ def non_negative(value: Any, key: str) -> float:
     return value
 
 
-def integer(value: Any, key: str, minimum: int | None = None) -> int:
+def integer(value: Any, key: str, minimum: int | None = None, maximum: int | None = None) -> int:
     if not isinstance(value, numbers.Integral) or isinstance(value, bool):
         raise ConfigError(key, f"expected an integer, got {value!r}")
     if minimum is not None and value < minimum:
         raise ConfigError(key, f"must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(key, f"must be <= {maximum:,}, got {value:,}")
     return int(value)
 
 
-def at_least(minimum: int) -> Reader:
-    """An integer >= ``minimum``."""
-    return lambda value, key: integer(value, key, minimum)
+def at_least(minimum: int, maximum: int | None = None) -> Reader:
+    """An integer >= ``minimum`` (and <= ``maximum`` if given)."""
+    return lambda value, key: integer(value, key, minimum, maximum)
 
 
 def boolean(value: Any, key: str) -> bool:

@@ -118,3 +118,100 @@ def test_killing_hil_ends_its_emulator(tmp_path, sig):
     if sig == signal.SIGTERM:
         assert proc.returncode == 128 + signal.SIGTERM
         assert "stopped by SIGTERM" in (tmp_path / "stderr").read_text()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("setting, words", [
+    ("channel[0].fls_a.inputs[0].scale=1e-40", "channel[0].fls_a.inputs[0].scale: xhat[x][0] / 1e-40 reaches"),
+    ("channel[0].compensator.width=1e-300", "signal tanh_arg (s / width, width = 1e-300): its terms reach"),
+    ("channel[0].epsilon=1e308", "signal brace ({Ĵa + Ĵb|u⁻| + δ̂ + eps u⁻ + cross} (56)): its terms reach inf"),
+    ("channel[0].compensator.epsilon=1e-300", "signal s_den_inv: range +-1e+300 does not fit"),
+])
+def test_a_constant_beyond_its_c_type_is_refused_at_plan_time(tmp_path, capsys, setting, words):
+    """Item 4: a constant the C's integers cannot hold (a 1e-40 input scale, a 1e-300 compensator width, a
+    1e308 epsilon) is one line naming the signal, exit 2, and no C written (gcc would refuse it, or
+    int64 arithmetic overflow)."""
+    out = tmp_path / "gen"
+    args = ["generate", str(EXAMPLES / "patrol_robot.toml"), "--set", "duration=0.2", "--set", setting,
+            "--out", str(out), "--quiet"]
+    assert _exit_code(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+    assert not out.exists()
+
+
+def test_a_prefix_with_a_final_newline_is_refused(tmp_path, capsys):
+    """Item 4: the prefix "ctl\\n" (a $ regex matches before it) is not a prefix: no file named with a newline."""
+    out = tmp_path / "gen"
+    assert _exit_code(["generate", str(EXAMPLES / "patrol_robot.toml"), "--prefix", "ctl\n", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--prefix" in err, err
+    assert not out.exists()
+
+
+THREE_INPUTS = "channel[0].fls_a.inputs=[{state=0, scale=0.6}, {state=1, scale=1.2}, {state=0, scale=0.6}]"
+
+
+@pytest.mark.parametrize("settings, words", [
+    (["channel[0].fls_a.sets=1000000000000000000000000000000"], "channel[0].fls_a.sets: must be <= 32, got 1,"),
+    (["channel[0].fls_a.sets=60"], "channel[0].fls_a.sets: must be <= 32, got 60"),
+    ([THREE_INPUTS, "channel[0].fls_a.sets=[16, 16, 17]"], "channel[0].fls_a.sets: sets [16, 16, 17] make 4,352 rules"),
+    (["plant.substeps=1000000000"], "plant.substeps: must be <= 1,000, got 1,000,000,000"),
+    (["channel[0].fls_b.sets=1"], "channel[0].fls_b.sets: must be >= 2"),
+    (["channel[0].reference.amplitude=-1e308"], "channel[0].reference.amplitude: must be > 0"),
+])
+def test_sizes_and_counts_are_limited(capsys, settings, words):
+    """Item 5: counts that made `check` run past 60 s (sets = 10^30, substeps = 10^9) or generate for
+    minutes (sets = 60) are one line and exit 2, like more than 4,096 rules, fewer than 2 sets and a
+    negative amplitude."""
+    args = ["check", str(EXAMPLES / "patrol_robot.toml")] + [a for s in settings for a in ("--set", s)]
+    assert _exit_code(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+
+
+def test_counts_at_their_limits_are_accepted(capsys):
+    """The limits refuse only beyond them: 16 x 16 x 16 = 4,096 rules and 1,000 substeps are a design."""
+    args = ["check", str(EXAMPLES / "patrol_robot.toml"), "--set", THREE_INPUTS,
+            "--set", "channel[0].fls_a.sets=[16, 16, 16]", "--set", "plant.substeps=1000"]
+    assert _exit_code(args) == 0, capsys.readouterr().err
+    assert "4096 rules" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("data, words", [
+    (b"ts = 0.001\n# \xe9t\xe9\n", "not UTF-8 text (byte 13 is 0xe9)"),
+    ("ts = 0.001\n".encode("utf-16"), "not UTF-8 text (byte 0 is 0xff)"),
+    (bytes(range(256)), "not UTF-8 text (byte 128 is 0x80)"),
+    (b"ts = 0.001\x00\n", "not valid TOML"),
+])
+def test_any_bytes_are_one_line(tmp_path, capsys, data, words):
+    """Item 5: a Latin-1, UTF-16 or binary file is one line naming the file and the first bad byte."""
+    path = tmp_path / "bytes.toml"
+    path.write_bytes(data)
+    assert _exit_code(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"it3gen: error: {path}: {words}"), err
+
+
+def test_a_device_is_read_only_up_to_the_size_limit(capsys):
+    """Item 5: /dev/zero (endless) is refused after MAX_CONFIG_BYTES, not read until memory runs out."""
+    assert _exit_code(["check", "/dev/zero"]) == 2
+    assert "more than 1,048,576 bytes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["check", str(EXAMPLES / "two_link_manipulator.toml")],
+                                  ["simulate", str(EXAMPLES / "patrol_robot.toml"), "--duration", "0.05",
+                                   "--no-plots", "--quiet"]])
+def test_a_reader_that_went_away_is_no_traceback(tmp_path, args):
+    """Item 9: stdout a pipe nobody reads (`it3gen ... | head` once head has exited): exit 1, nothing on
+    stderr, no BrokenPipeError traceback."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    if args[0] == "simulate":
+        args = args + ["--out", str(tmp_path / "sim")]
+    try:
+        done = subprocess.run([sys.executable, "-m", "codegen", *args], stdout=write_end, stderr=subprocess.PIPE,
+                              text=True, cwd=ROOT, timeout=300)
+    finally:
+        os.close(write_end)
+    assert done.returncode == 1 and done.stderr == "", done.stderr
