@@ -34,17 +34,19 @@ $(VENV)/.installed: pyproject.toml
 
 # The main job on the emulated STM32F1: design, float simulation, generated C
 # checked on the host, firmware built and run hardware-in-the-loop in QEMU,
-# step cost on the MCU.
+# step cost on the MCU. --force: $(OUT)/demo is this Makefile's (make clean
+# removes it), and a directory an it3gen before the .it3gen marker wrote is
+# reused; --force never deletes a file it3gen did not write.
 DEMO_CONFIG ?= examples/flexible_joint.toml
 DEMO_TARGET ?= qemu-stm32f1
 DEMO_T ?= 5
 
 demo: setup
 	$(IT3GEN) check $(DEMO_CONFIG)
-	$(IT3GEN) simulate $(DEMO_CONFIG) --out $(OUT)/demo/simulate
-	$(IT3GEN) verify $(DEMO_CONFIG) --duration $(DEMO_T) --out $(OUT)/demo/verify
-	$(IT3GEN) hil $(DEMO_CONFIG) --target $(DEMO_TARGET) --duration $(DEMO_T) --out $(OUT)/demo/hil
-	$(IT3GEN) bench $(DEMO_CONFIG) --target stm32f1 --out $(OUT)/demo/bench --quiet
+	$(IT3GEN) simulate $(DEMO_CONFIG) --out $(OUT)/demo/simulate --force
+	$(IT3GEN) verify $(DEMO_CONFIG) --duration $(DEMO_T) --out $(OUT)/demo/verify --force
+	$(IT3GEN) hil $(DEMO_CONFIG) --target $(DEMO_TARGET) --duration $(DEMO_T) --out $(OUT)/demo/hil --force
+	$(IT3GEN) bench $(DEMO_CONFIG) --target stm32f1 --out $(OUT)/demo/bench --force --quiet
 	@echo "demo: reports and plots in $(OUT)/demo/{simulate,verify,hil,bench}/"
 
 test: setup

@@ -24,7 +24,7 @@ from .ablation import markdown as ablation_markdown
 from .controller import CONTROLLERS, FLS_VARIANTS
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
-from .fileio import atomic_write, json_text, write_json
+from .fileio import atomic_write, json_text, output_directory, write_json
 from . import robustness
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 from .sweep import DEFAULT_VARIANTS, VARIANTS, SweepOptions, SweepResult, parse_variants, parse_vary
@@ -175,8 +175,7 @@ def cmd_table1(args) -> int:
             print(f"it3gen: warning: {kind}: {_lost(m)}", file=sys.stderr)
     print(text)
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        out = Path(args.out)                  # made by main's output_directory
         atomic_write(out / "table1.md", lambda f: f.write(text + "\n"))
         write_json(out / "table1.json", results)
     return 0
@@ -431,6 +430,14 @@ def _add_codegen_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_out(p: argparse.ArgumentParser, help: str, **kwargs) -> None:
+    """``--out`` and its ``--force`` (:func:`codegen.fileio.output_directory` has the rules)."""
+    p.add_argument("--out", help=help, **kwargs)
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out directory that holds files it3gen did not write (they are kept; "
+                        "those of the names it writes are replaced)")
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -479,7 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep every adaptive quantity at its initial value")
     p.add_argument("--literal-law", action="store_true",
                    help="adapt with the paper's e~^T Po Pi from the true state (simulation only)")
-    p.add_argument("--out", default="out/simulate", help="output directory (default out/simulate)")
+    _add_out(p, "output directory (default out/simulate)", default="out/simulate")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
@@ -488,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
     p.add_argument("--seed", type=int, help="seed of the disturbance and of the measurement noise")
-    p.add_argument("--out", help="also write table1.md and table1.json here")
+    _add_out(p, "also write table1.md and table1.json into this directory")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_table1)
 
@@ -496,7 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--duration", type=_positive_float, help="simulated time T in seconds")
     p.add_argument("--seed", type=int, help="disturbance seed")
-    p.add_argument("--out", default="out/ablate", help="output directory (default out/ablate)")
+    _add_out(p, "output directory (default out/ablate)", default="out/ablate")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_ablate)
 
@@ -522,13 +529,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "built from the config, each scenario against its criterion: classes.md, classes.json")
     p.add_argument("--hold", metavar="P1,P2,...",
                    help="with --classes: plant parameters the mismatch class leaves alone (e.g. a forcing)")
-    p.add_argument("--out", default="out/sweep", help="output directory (default out/sweep)")
+    _add_out(p, "output directory (default out/sweep)", default="out/sweep")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("generate", help="generate the C step function")
     _add_config(p)
-    p.add_argument("--out", required=True, help="output directory (replaced atomically)")
+    _add_out(p, "output directory (replaced atomically)", required=True)
     p.add_argument("--report", action="store_true", help="print the numeric plan")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_generate)
@@ -536,14 +543,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("verify", help="compile the C on the host and compare it with the float reference")
     _add_config(p)
     p.add_argument("--duration", type=_positive_float, help="simulated time T of the comparison")
-    p.add_argument("--out", default="out/verify", help="output directory (default out/verify)")
+    _add_out(p, "output directory (default out/verify)", default="out/verify")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("build", help="generate and build the firmware for a target")
     _add_config(p)
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p", "host"))
-    p.add_argument("--out", required=True, help="output directory (gen/, build/, build.json)")
+    _add_out(p, "output directory (gen/, build/, build.json)", required=True)
     p.add_argument("--bench", action="store_true", help="build the bench image instead of the protocol image")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_build)
@@ -566,14 +573,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: safe output after this many seconds without measurements (default 0.1)")
     p.add_argument("--timeout", type=_positive_float, default=HilOptions.timeout,
                    help="seconds before a board counts as silent")
-    p.add_argument("--out", default="out/hil", help="output directory (default out/hil)")
+    _add_out(p, "output directory (default out/hil)", default="out/hil")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_hil)
 
     p = sub.add_parser("bench", help="step cost on the emulated MCU (fixed, float, dense)")
     _add_config(p)
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p"))
-    p.add_argument("--out", default="out/bench", help="output directory (default out/bench)")
+    _add_out(p, "output directory (default out/bench)", default="out/bench")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_bench)
     return parser
@@ -595,7 +602,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
-        with config_file(getattr(args, "config", None)):
+        with config_file(getattr(args, "config", None)), \
+                output_directory(getattr(args, "out", None), args.command, getattr(args, "force", False)):
             return args.func(args)
     except _Terminated as stop:
         print(f"it3gen: stopped by {stop}", file=sys.stderr)

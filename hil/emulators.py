@@ -27,6 +27,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ctypes
+import itertools
 import os
 import shutil
 import signal
@@ -147,9 +148,13 @@ def _tail(path: Path, n: int = 2000) -> str:
 def _new_log(prefix: str, log_dir: str | os.PathLike | None) -> Path:
     d = Path(log_dir) if log_dir is not None else Path(tempfile.gettempdir())
     d.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=prefix, suffix=".log", dir=d)
-    os.close(fd)
-    return Path(name)
+    for n in itertools.count(1):
+        path = d / f"{prefix}{n}.log"
+        try:                                 # a new name, with the mode a plain open gives under the umask
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return path
 
 
 def _die_with_parent() -> None:

@@ -103,11 +103,11 @@ def _table_rows(stdout):
 
 
 def test_ablate_prints_six_rows_and_writes_strict_json(write_config, tmp_path, capsys):
-    assert main(["ablate", str(write_config()), "--duration", "0.4", "--quiet", "--out", str(tmp_path)]) == 0
+    assert main(["ablate", str(write_config()), "--duration", "0.4", "--quiet", "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     rows = _table_rows(out)
     assert [row.split("|")[1].strip() for row in rows] == VARIANT_NAMES
-    summary = _strict_json(tmp_path / "ablate.json")
+    summary = _strict_json(tmp_path / "out" / "ablate.json")
     assert list(summary["variants"]) == VARIANT_NAMES
     for row, (name, entry) in zip(rows, summary["variants"].items()):
         cells = [c.strip() for c in row.split("|")[1:-1]]
@@ -119,15 +119,15 @@ def test_ablate_prints_six_rows_and_writes_strict_json(write_config, tmp_path, c
     assert variants["linear"]["metrics"]["controller"] == "linear"
     assert variants["frozen"]["metrics"]["freeze_adaptation"] and variants["frozen"]["metrics"]["fls"] == "type3"
     assert len({v["sqrt_sum_e2"][0] for v in variants.values()}) == 6  # six different controllers
-    assert (tmp_path / "ablate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "out" / "ablate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_ablate_reports_a_variant_that_cannot_run_and_exits_1(write_config, tmp_path, capsys):
     """type-1 averages the widths: (0.1 + 0.9) / 2 leaves -0.5 and 0.5 uncovered, the rest still runs."""
     path = write_config(replace={"lower_width = 0.4": "lower_width = 0.1", "upper_width = 0.8": "upper_width = 0.9"})
-    assert main(["ablate", str(path), "--duration", "0.2", "--quiet", "--out", str(tmp_path)]) == 1
+    assert main(["ablate", str(path), "--duration", "0.2", "--quiet", "--out", str(tmp_path / "out")]) == 1
     captured = capsys.readouterr()
-    summary = _strict_json(tmp_path / "ablate.json")
+    summary = _strict_json(tmp_path / "out" / "ablate.json")
     statuses = {name: entry["status"] for name, entry in summary["variants"].items()}
     assert statuses == {**dict.fromkeys(VARIANT_NAMES, "ok"), "type1": "failed"}
     assert summary["variants"]["type1"]["message"].startswith("channel[0].fls_a")
@@ -138,9 +138,9 @@ def test_ablate_reports_a_variant_that_cannot_run_and_exits_1(write_config, tmp_
 
 def test_ablate_lost_variants_are_rows_not_failures(write_config, tmp_path, capsys):
     path = write_config(replace={**FAST, **STUCK})
-    assert main(["ablate", str(path), "--duration", "1", "--quiet", "--out", str(tmp_path)]) == 0
+    assert main(["ablate", str(path), "--duration", "1", "--quiet", "--out", str(tmp_path / "out")]) == 0
     captured = capsys.readouterr()
-    summary = _strict_json(tmp_path / "ablate.json")
+    summary = _strict_json(tmp_path / "out" / "ablate.json")
     for name, entry in summary["variants"].items():
         assert entry["status"] == "lost" and entry["message"].startswith("channel x is lost")
         assert f"it3gen: warning: {name}: channel x is lost" in captured.err
@@ -193,7 +193,7 @@ def test_paper_table1_data_is_the_printed_table():
 
 
 def test_ablate_config_errors_exit_2_before_any_run(write_config, tmp_path, capsys):
-    assert main(["ablate", str(write_config()), "--seed", "-1", "--quiet", "--out", str(tmp_path)]) == 2
+    assert main(["ablate", str(write_config()), "--seed", "-1", "--quiet", "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("it3gen: error: --seed:")
-    assert not (tmp_path / "ablate.json").exists()
+    assert not (tmp_path / "out" / "ablate.json").exists()

@@ -367,11 +367,11 @@ def test_generate_writes_nothing_that_gcc_refuses(write_config, tmp_path, monkey
     assert "tc_controller.c:" in message and "it3gen-cc-" not in message     # the file's name, not the temporary
     assert {p.name: p.read_text() for p in out.iterdir()} == {"keep.txt": "the previous design"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["design.toml", "gen"]
-    assert main(["generate", str(config.source), "--out", str(out), "--quiet"]) == 1
+    assert main(["generate", str(config.source), "--out", str(out), "--quiet", "--force"]) == 1
     stderr = capsys.readouterr().err
     assert stderr.startswith("it3gen: error: gcc refused the generated ctl_controller.c:\n  ctl_controller.c:")
     assert "it3t_unused" in stderr and "[-Werror=conversion]" in stderr and "Traceback" not in stderr
-    assert {p.name for p in out.iterdir()} == {"keep.txt"}
+    assert {p.name for p in out.iterdir()} == {"keep.txt"}          # not even the marker --force adds
 
 
 def test_generate_without_gcc_fails(write_config, tmp_path, monkeypatch):

@@ -150,9 +150,9 @@ def test_b_hat_at_b_min(write_config):
 
 def test_simulate_prints_the_traps_and_keeps_them_in_metrics(write_config, tmp_path):
     path = write_config(replace={"sets = 3\nlower_width": "sets = 3\ntheta_range = [-0.01, 0.01]\nlower_width"})
-    proc = run_cli("simulate", str(path), "--out", str(tmp_path), "--quiet", "--no-plots")
+    proc = run_cli("simulate", str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-plots")
     assert proc.returncode == 0, proc.stderr
-    m = json.loads((tmp_path / "metrics.json").read_text())
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert "| output | u saturated | θa at box |" in proc.stdout
     row = [line for line in proc.stdout.splitlines() if line.startswith("| x |")][-1]
     assert f"| {100 * m['diagnostics'][0]['theta_a_at_box']:.1f}% |" in row
@@ -165,9 +165,9 @@ def test_simulate_prints_the_traps_and_keeps_them_in_metrics(write_config, tmp_p
 
 def test_a_lost_run_exits_1_names_the_channel_and_keeps_trace_and_metrics(write_config, tmp_path):
     path = write_config(replace={**FAST, **STUCK})
-    proc = run_cli("simulate", str(path), "--out", str(tmp_path), "--quiet", "--no-plots")
+    proc = run_cli("simulate", str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-plots")
     assert proc.returncode == 1
-    m = json.loads((tmp_path / "metrics.json").read_text())
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     lost = m["lost"][0]
     assert lost["reason"] == "above_reference" and lost["rms_e_tail"] == m["rms_e_tail"][0]
     assert lost["rms_e_tail"] > lost["scale"] >= m["rms_r"][0]
@@ -175,16 +175,16 @@ def test_a_lost_run_exits_1_names_the_channel_and_keeps_trace_and_metrics(write_
     assert last.startswith(f"it3gen: error: {path}: channel x is lost: tail RMS error {lost['rms_e_tail']:.4g}")
     assert f"max(RMS of r, |e(0)|) = {lost['scale']:.4g}" in last and "trace and metrics kept" in last
     assert "Traceback" not in proc.stderr
-    with open(tmp_path / "trace.csv") as f:
+    with open(tmp_path / "out" / "trace.csv") as f:
         assert len(list(csv.reader(f))) - 1 == 2000          # the whole run
 
 
 def test_table1_warns_about_and_notes_every_lost_kind(write_config, tmp_path):
     """table1's result is the comparison: a lost kind is warned about and noted, the table still printed."""
     proc = run_cli("table1", str(write_config(replace={**FAST, **STUCK})), "--duration", "1", "--quiet",
-                   "--out", str(tmp_path))
+                   "--out", str(tmp_path / "out"))
     assert proc.returncode == 0, proc.stderr
-    results = json.loads((tmp_path / "table1.json").read_text())
+    results = json.loads((tmp_path / "out" / "table1.json").read_text())
     for kind in ("type1", "type2", "type3"):
         assert results[kind]["lost"][0]["reason"] == "above_reference"
         assert f"it3gen: warning: {kind}: channel x is lost: tail RMS error" in proc.stderr
@@ -240,7 +240,7 @@ def test_hil_exits_1_when_the_boards_run_is_lost(stuck, write_config, tmp_path, 
     sc = build_scenario(load_config(path), duration=1.0)
     result = run(dataclasses.replace(sc, controller=HiddenState(sc.controller)))     # what a board shows
     monkeypatch.setattr(pipeline, "hil", lambda *args, **kw: _hil_run(result))
-    code = cli.main(["hil", str(path), "--target", "host", "--out", str(tmp_path), "--quiet"])
+    code = cli.main(["hil", str(path), "--target", "host", "--out", str(tmp_path / "out"), "--quiet"])
     err = capsys.readouterr().err
     if stuck:
         assert code == 1
@@ -255,9 +255,9 @@ def test_hil_on_the_host_board_exits_1_when_lost_and_writes_strict_json(write_co
     """The generated C on the host board, through the serial protocol (about 4 s: a build and 1000 frames)."""
     from test_fileio import strict_load
     path = write_config(replace={**FAST, **STUCK})
-    proc = run_cli("hil", str(path), "--target", "host", "--duration", "1", "--out", str(tmp_path), "--quiet")
+    proc = run_cli("hil", str(path), "--target", "host", "--duration", "1", "--out", str(tmp_path / "out"), "--quiet")
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    hil = strict_load((tmp_path / "hil.json").read_text())
+    hil = strict_load((tmp_path / "out" / "hil.json").read_text())
     lost = hil["metrics"]["lost"][0]
     assert lost["reason"] == "above_reference"
     assert proc.stderr.splitlines()[-1].startswith("it3gen: error: the board's run is lost: channel x is lost")

@@ -90,10 +90,10 @@ def test_a_bad_log_is_one_line_exit_2_and_keeps_the_output(tmp_path, write_confi
     out = tmp_path / "gen"
     out.mkdir()
     (out / "kept.txt").write_text("mine")
-    proc = run_cli("generate", str(config), "--profile-from", str(log), "--out", str(out), "--quiet")
+    proc = run_cli("generate", str(config), "--profile-from", str(log), "--out", str(out), "--quiet", "--force")
     assert proc.returncode == 2
     assert proc.stderr == f"it3gen: error: {log}: line 3, column y[x]: 'x' is not a number\n"
-    assert (out / "kept.txt").read_text() == "mine"
+    assert {p.name: p.read_text() for p in out.iterdir()} == {"kept.txt": "mine"}     # no marker left either
 
 
 def test_every_codegen_command_takes_profile_from():

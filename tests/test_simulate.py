@@ -59,13 +59,13 @@ def test_divergence_stops_names_time_and_signal_keeps_trace(write_config, tmp_pa
     # an unstable inverted pendulum with a negligible control authority falls over
     path = write_config(text=(EXAMPLES / "inverted_pendulums.toml").read_text().replace(
         "u_limit = 2000.0", "u_limit = 0.001").replace("duration = 10.0", "duration = 20.0"))
-    proc, m = simulate(path, tmp_path, "--no-plots")
+    proc, m = simulate(path, tmp_path / "out", "--no-plots")
     assert proc.returncode == 1
     assert "diverged at t = " in proc.stderr and "plant state" in proc.stderr
     assert "Traceback" not in proc.stderr
     t_div = m["diverged"]["time"]
     assert 0 < t_div < 20.0
-    with open(tmp_path / "trace.csv") as f:
+    with open(tmp_path / "out" / "trace.csv") as f:
         rows = list(csv.reader(f))
     assert float(rows[-1][0]) == pytest.approx(t_div)
     assert len(rows) - 1 < 20000

@@ -129,7 +129,7 @@ def test_an_unreachable_scheduler_is_refused_within_its_timeout(write_config, tm
         port = s.getsockname()[1]
     start = time.perf_counter()
     code = main(["sweep", str(write_config()), "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1",
-                 "--out", str(tmp_path), *FAST])
+                 "--out", str(tmp_path / "out"), *FAST])
     assert code == 2 and time.perf_counter() - start < 8
     assert capsys.readouterr().err.startswith(f"it3gen: error: --scheduler: cannot connect to tcp://127.0.0.1:{port}")
 
@@ -138,7 +138,7 @@ def test_a_scheduler_without_workers_is_refused_within_its_timeout(write_config,
     from distributed import LocalCluster
     with LocalCluster(n_workers=0, processes=False, dashboard_address=None, scheduler_kwargs=LOCAL_HTTP) as cluster:
         code = main(["sweep", str(write_config()), "--scheduler", cluster.scheduler_address, "--connect-timeout", "1",
-                     "--out", str(tmp_path), *FAST])
+                     "--out", str(tmp_path / "out"), *FAST])
     assert code == 2
     assert capsys.readouterr().err == (f"it3gen: error: --scheduler: {cluster.scheduler_address} has no worker "
                                        "(waited 1 s)\n")
@@ -266,7 +266,8 @@ def test_ctrl_c_cancels_the_runs_and_closes_the_cluster(write_config, tmp_path):
     """SIGINT to the process group, as a terminal's ctrl-C: exit 130, one line, no worker left."""
     psutil = pytest.importorskip("psutil")
     proc = subprocess.Popen([sys.executable, "-m", "codegen", "sweep", str(write_config()), "--seeds", "40",
-                             "--variants", "type3", "--duration", "1", "--workers", "1", "--out", str(tmp_path)],
+                             "--variants", "type3", "--duration", "1", "--workers", "1",
+                             "--out", str(tmp_path / "out")],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
@@ -282,6 +283,6 @@ def test_ctrl_c_cancels_the_runs_and_closes_the_cluster(write_config, tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and "Traceback" not in err and err.strip().endswith("it3gen: interrupted"), err
-    assert not (tmp_path / "sweep.csv").exists()
+    assert not (tmp_path / "out").exists()              # nothing written: not even the directory
     time.sleep(0.5)
     assert not [w for w in workers if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
