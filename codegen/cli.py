@@ -22,6 +22,7 @@ from hil.harness import BoardError
 from . import pipeline
 from .ablation import markdown as ablation_markdown
 from .controller import CONTROLLERS, FLS_VARIANTS
+from .engine import ENGINES
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, output_directory, write_json
@@ -147,7 +148,7 @@ def cmd_simulate(args) -> int:
     from .simulate import metrics
     config = _load(args)
     options = SimulateOptions(args.fls, args.duration, args.seed, args.freeze_adaptation, args.literal_law,
-                              args.controller, progress=not args.quiet)
+                              args.controller, progress=not args.quiet, engine=args.engine)
     out = Path(args.out)
     result = pipeline.simulate(config, out, options, plots=not args.no_plots)
     m = metrics(result)
@@ -486,6 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep every adaptive quantity at its initial value")
     p.add_argument("--literal-law", action="store_true",
                    help="adapt with the paper's e~^T Po Pi from the true state (simulation only)")
+    p.add_argument("--engine", choices=ENGINES, default="python",
+                   help="python: the float reference (default); c: the generated step (double) and the plant's "
+                        "casadi C in one compiled loop, the same outputs (README, \"Simulation engines\")")
     _add_out(p, "output directory (default out/simulate)", default="out/simulate")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

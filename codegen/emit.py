@@ -23,10 +23,20 @@ class Target:
     prefix: str
     fixed: bool
     sparse: bool
+    real_t: str = "float"           # the C type of a real number outside fixed point: float or double
 
     @property
     def P(self) -> str:
         return self.prefix.upper()
+
+    @property
+    def suffix(self) -> str:
+        """The suffix of a short literal of real_t (1.0f, 1.0)."""
+        return "f" if self.real_t == "float" else ""
+
+    def lit(self, v: float) -> str:
+        """A literal of real_t."""
+        return literal(v, self.real_t)
 
 
 # ---------------------------------------------------------------- spelling numbers and shifts
@@ -40,6 +50,16 @@ def real(v: float) -> str:
 def flit(v: float) -> str:
     """A float literal."""
     return "%.9ef" % v
+
+
+def dlit(v: float) -> str:
+    """A double literal that reads back as exactly v."""
+    return "%.17e" % v
+
+
+def literal(v: float, real_t: str) -> str:
+    """A literal of the C type real_t ("float" or "double")."""
+    return flit(v) if real_t == "float" else dlit(v)
 
 
 def shift_round(expr: str, n: int) -> str:
@@ -129,16 +149,16 @@ def theta_update_block(t: Target, f: ir.FLSPlan, g: str, th: str, tl: str, z: st
 def _clamped(t: Target, value: str, lo: float, hi: float, frac: int) -> str:
     """value (an int64 expression in format frac, or a float) clamped to [lo, hi]."""
     if not t.fixed:
-        return f"{t.prefix}_clampf({value}, {flit(lo)}, {flit(hi)})"
+        return f"{t.prefix}_clampf({value}, {t.lit(lo)}, {t.lit(hi)})"
     return f"(int32_t){t.prefix}_clamp64({value}, (int64_t){q_literal(lo, frac)}, (int64_t){q_literal(hi, frac)})"
 
 
 def _lincomb(op: ir.LinComb, t: Target) -> str:
     o, p = op.out, t.prefix
     if not t.fixed:
-        total = "0.0f" + "".join(
+        total = f"0.0{t.suffix}" + "".join(
             f" {'+' if term.coef >= 0 else '-'} "
-            + (term.signal.c_name if abs(term.coef) == 1.0 else f"{flit(abs(term.coef))} * {term.signal.c_name}")
+            + (term.signal.c_name if abs(term.coef) == 1.0 else f"{t.lit(abs(term.coef))} * {term.signal.c_name}")
             for term in op.terms)
         value = _clamped(t, total, *op.clamp, o.frac) if op.clamp else total
         return f"    /* {op.comment} */\n    {o.c_name} = {value};\n"
@@ -190,7 +210,7 @@ def _abs(op: ir.Abs, t: Target) -> str:
 def _add_const(op: ir.AddConst, t: Target) -> str:
     o, x = op.out, op.x
     if not t.fixed:
-        return f"    {o.c_name} = {x.c_name} + {flit(op.value)};   /* {op.comment} */\n"
+        return f"    {o.c_name} = {x.c_name} + {t.lit(op.value)};   /* {op.comment} */\n"
     return (f"    {o.c_name} = {t.prefix}_sat({shift_round('(int64_t)' + x.c_name, x.frac - o.frac)} "
             f"+ (int64_t){q_literal(op.value, o.frac)}, s);   /* {op.comment} */\n")
 
@@ -205,7 +225,7 @@ def _clamp(op: ir.Clamp, t: Target) -> str:
 
 
 def _recip(op: ir.Recip, t: Target) -> str:
-    call = f"{t.prefix}_recip({op.x.c_name}, {op.shift}, s)" if t.fixed else f"1.0f / {op.x.c_name}"
+    call = f"{t.prefix}_recip({op.x.c_name}, {op.shift}, s)" if t.fixed else f"1.0{t.suffix} / {op.x.c_name}"
     return f"    {op.out.c_name} = {call};   /* {op.comment} */\n"
 
 
@@ -226,7 +246,7 @@ def _acc_add(op: ir.AccAdd, t: Target) -> str:
     acc, d, k = op.acc, op.delta.c_name, op.low_shift
     hi, lo = param(t.P, acc, "hi", op.index), param(t.P, acc, "lo", op.index)
     if not t.fixed:
-        return (f"    {t.prefix}_acc_add(&{hi}, &{lo}, {d}, {flit(acc.low)}, {flit(acc.high)});   "
+        return (f"    {t.prefix}_acc_add(&{hi}, &{lo}, {d}, {t.lit(acc.low)}, {t.lit(acc.high)});   "
                 f"/* {op.comment} */\n")
     dlo = f"(uint16_t)((uint32_t){d} << {k})" if k else f"(uint16_t){d}"
     return f"    /* {op.comment} */\n{acc_add_block(acc, hi, lo, f'{d} >> {EXT_BITS - k}', dlo)}\n"
@@ -236,7 +256,7 @@ def _fls_input(i: int, inp: ir.FLSInput, t: Target) -> list[str]:
     """x[i] = the input / scale clamped to [-1, 1], Q1.30 (or float)."""
     expr, note = inp.signal.c_name, f"{inp.label} / {real(1.0 / inp.inv_scale)}"
     if not t.fixed:
-        return [f"        x[{i}] = {t.prefix}_clampf({expr} * {flit(inp.inv_scale)}, -1.0f, 1.0f);   /* {note} */"]
+        return [f"        x[{i}] = {t.prefix}_clampf({expr} * {t.lit(inp.inv_scale)}, -1.0{t.suffix}, 1.0{t.suffix});   /* {note} */"]
     pf = inp.frac
     if inp.wide:
         return [f"        x[{i}] = (int32_t){t.prefix}_clamp64({shift_round(f'(int64_t){inp.k} * {expr}', pf + 2)}, "
@@ -250,7 +270,7 @@ def _fls_input(i: int, inp: ir.FLSInput, t: Target) -> list[str]:
 def _fls_eval(op: ir.FLSEval, t: Target) -> str:
     f, p = op.fls, t.prefix
     work = t.fixed and t.sparse
-    lines = [f"    /* {op.comment}: {f.label} */", "    {", f"        {'int32_t' if t.fixed else 'float'} x[{f.n_inputs}];"]
+    lines = [f"    /* {op.comment}: {f.label} */", "    {", f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];"]
     if work:
         lines.append(f"        {p}_{f.name}_work_t w;                 "
                      "/* in the step's frame: the firmware's stack check counts it */")
@@ -268,7 +288,7 @@ def _fls_update(op: ir.FLSUpdate, t: Target) -> str:
     if t.fixed:
         update = indent(theta_update_block(t, f, g, hi, lo, z), 12)
     else:
-        update = f"                {t.prefix}_acc_add(&{hi}, &{lo}, {g} * {z}, {flit(f.theta.low)}, {flit(f.theta.high)});"
+        update = f"                {t.prefix}_acc_add(&{hi}, &{lo}, {g} * {z}, {t.lit(f.theta.low)}, {t.lit(f.theta.high)});"
     return "\n".join([
         f"    /* {op.comment} */",
         "    {",

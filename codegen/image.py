@@ -4,7 +4,7 @@ A board exports its consequents and bounds (PARAM_READ), a host writes them
 back (PARAM_WRITE, PARAM_COMMIT): docs/protocol.md. The image is the header
 ``"IT3L" | version | numeric mode | design hash (u32) | data length (u16)``,
 then each parameter (fixed point: the int32 high word and the uint16 low word
-of its accumulator, 6 bytes; float: 4 bytes), little-endian, in the order of
+of its accumulator, 6 bytes; float: 4 bytes; double, the compiled simulation engine's: 8), little-endian, in the order of
 :attr:`ImageLayout.accs`, then CRC-16/CCITT-FALSE over all of it. The design
 hash ties an image to the parameters, formats and boxes it was made for.
 """
@@ -19,6 +19,7 @@ from .ir import AccPlan, Plan
 
 MAGIC = b"IT3L"
 VERSION = 1
+NUMERIC_CODES = {"fixed": 0, "float": 1, "double": 2}     # the header's numeric mode byte
 CRC_BYTES = 2
 
 
@@ -60,8 +61,8 @@ def image_layout(plan: Plan) -> ImageLayout:
                  for acc in [f.theta for f in ch.fls] + [ch.accs[name] for name in ("Ja", "Jb", "delta")])
     key = json.dumps([plan.numeric, [(a.name, a.count, a.frac, a.low, a.high) for a in accs]])
     design_hash = binascii.crc32(key.encode())
-    param_bytes = 6 if plan.fixed else 4
+    param_bytes = {"fixed": 6, "float": 4, "double": 8}[plan.numeric]
     data_bytes = param_bytes * sum(a.count for a in accs)
-    header = (tuple(MAGIC) + (VERSION, 0 if plan.fixed else 1) + tuple(design_hash.to_bytes(4, "little"))
+    header = (tuple(MAGIC) + (VERSION, NUMERIC_CODES[plan.numeric]) + tuple(design_hash.to_bytes(4, "little"))
               + tuple(data_bytes.to_bytes(2, "little")))
     return ImageLayout(accs, param_bytes, design_hash, header)

@@ -323,7 +323,7 @@ class ChannelPlan:
 class Plan:
     source: str                     # the config file the plan is of
     prefix: str
-    numeric: str                    # "fixed" or "float"
+    numeric: str                    # "fixed", "float" or "double" (the compiled simulation engine's)
     fls_eval: str                   # "sparse" or "dense"
     ts: float
     headroom: float

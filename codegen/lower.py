@@ -501,7 +501,7 @@ def build_plan(controller: Controller, ranges: SignalRanges, prefix: str, numeri
         b.build_measurements({j for ch, j in read if ch == c})
     channels = tuple(b.build_control(builders) for b in builders)
     unranged = {b.key: list(dict.fromkeys(b.unranged)) for b in builders if b.unranged}
-    if unranged:
+    if unranged and numeric != "double":         # double (the simulation engine's) has no formats to size
         first, *others = unranged
         missing = "; ".join([", ".join(unranged[first])] + [f"{key}.ranges: {', '.join(unranged[key])}"
                                                             for key in others])

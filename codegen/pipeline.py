@@ -35,6 +35,7 @@ from .compiler import check_compiles
 from .config import Config, load_config, model_gains_at_x0
 from .controller import CONTROLLERS, FLS_VARIANTS, Controller
 from .design import design
+from .engine import ENGINES, check_options as check_engine_options, run as run_engine
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, DoesNotFit, RunFailed
 from .fileio import write_directory, write_json
@@ -91,8 +92,13 @@ class SimulateOptions:
     literal_law: bool = False               # adapt with the paper's e~^T Po Pi from the true state
     controller: str = "adaptive"            # or "linear": Kc and the observer alone (the ablation)
     progress: bool = False
+    engine: str = "python"                  # or "c": the compiled closed loop (codegen.engine)
 
     def __post_init__(self):
+        if self.engine not in ENGINES:
+            raise ConfigError("--engine", f"must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if self.engine == "c":
+            check_engine_options(self.literal_law, self.freeze_adaptation, self.controller, self.fls)
         if self.fls is not None and self.fls not in FLS_VARIANTS:
             raise ConfigError("--fls", f"must be one of {', '.join(FLS_VARIANTS)}, got {self.fls!r}")
         if self.controller not in CONTROLLERS:
@@ -193,12 +199,18 @@ def simulate(config: Config, out: Path | None = None, options: SimulateOptions =
              plots: bool = True) -> SimResult:
     """A float closed loop against the plant; metrics.json, trace.csv and the plots in ``out``.
 
+    ``options.engine`` "c" runs it compiled (:mod:`codegen.engine`): the same outputs, its figures
+    equal to the Python engine's to rounding.
+
     A diverging run returns with ``result.diverged`` set and its partial trace written; a lost one
     (``metrics(result)["lost"]``, :func:`codegen.simulate.lost_channels`) with its whole trace.
     """
     scenario = build_scenario(config, options.fls, options.duration, options.seed, options.freeze_adaptation,
                               options.controller)
-    result = run(scenario, progress=options.progress, literal_law=options.literal_law)
+    if options.engine == "c":
+        result = run_engine(scenario)
+    else:
+        result = run(scenario, progress=options.progress, literal_law=options.literal_law)
     if out is not None:
         write_outputs(result, Path(out), plots=plots)
     return result

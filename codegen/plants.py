@@ -175,6 +175,12 @@ class _PeriodRows:
         return self._block[row]
 
 
+def _first_rows(make: Callable[[int], np.ndarray], n: int) -> np.ndarray:
+    """Rows 0 .. n - 1 of a per-period sequence made in blocks of _BLOCK periods by ``make(block)``."""
+    blocks = [make(block) for block in range(-(-n // _BLOCK))]
+    return np.concatenate(blocks)[:n] if blocks else make(0)[:0]
+
+
 def _standard_normal(seed: int, block: int, width: int, stream: tuple[int, ...] = ()) -> np.ndarray:
     """Block ``block`` (_BLOCK rows, ``width`` columns) of standard normal draws: a function of (seed, block,
     stream) alone."""
@@ -250,16 +256,20 @@ class Plant:
             k3 = f(xk + h / 2 * k2, u + d, ti + h / 2)
             k4 = f(xk + h * k3, u + d, ti + h)
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self._step_fast = _Fast(ca.Function("step", [x, u, d, t], [ca.densify(xk)]))
+        # the casadi Functions by name, which the compiled simulation engine generates to C (codegen/engine.py)
+        self.functions = {"step": ca.Function("step", [x, u, d, t], [ca.densify(xk)])}
+        self._step_fast = _Fast(self.functions["step"])
 
         self._chan_slices, start = {}, 0
         for ch in self.channels:
             self._chan_slices[ch.output] = slice(start, start + ch.order)
             start += ch.order
         zs = [zj for ch in self.channels for zj in ch.z]
-        self._chan_fn = _Fast(ca.Function("channels", [x, t], [ca.densify(ca.vertcat(*zs))]))
-        self._true_fn = _Fast(ca.Function("true", [x, t, w], [ca.densify(ca.vertcat(*[ch.a for ch in self.channels])),
-                                                              ca.densify(ca.vertcat(*[ch.b for ch in self.channels]))]))
+        self.functions["channels"] = ca.Function("channels", [x, t], [ca.densify(ca.vertcat(*zs))])
+        self.functions["true"] = ca.Function("true", [x, t, w], [ca.densify(ca.vertcat(*[ch.a for ch in self.channels])),
+                                                                 ca.densify(ca.vertcat(*[ch.b for ch in self.channels]))])
+        self._chan_fn = _Fast(self.functions["channels"])
+        self._true_fn = _Fast(self.functions["true"])
 
     # --- simulation --------------------------------------------------------------------
 
@@ -274,6 +284,14 @@ class Plant:
     def noise(self, k: int) -> np.ndarray:
         """n per output (indexed like output_names) for control period k: the controller measures y + n."""
         return self._noise_rows[k].copy()
+
+    def disturbance_rows(self, n: int) -> np.ndarray:
+        """(n, inputs): d of periods 0 .. n - 1, the values of :meth:`disturbance`."""
+        return _first_rows(self._make_disturbance_block, n)
+
+    def noise_rows(self, n: int) -> np.ndarray:
+        """(n, outputs): n of periods 0 .. n - 1, the values of :meth:`noise`."""
+        return _first_rows(self._make_noise_block, n)
 
     def _make_noise_block(self, block: int) -> np.ndarray:
         if self.noise_config.kind == "none":

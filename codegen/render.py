@@ -57,16 +57,20 @@ def c_comment(text: str) -> str:
     return safe.replace("*/", "*?").replace("/*", "?*")
 
 
+# The C type of a number of the step, per numeric mode ("double": the compiled simulation engine's, codegen/engine.py).
+NUM_TYPES = {"fixed": "int32_t", "float": "float", "double": "double"}
+
+
 def _state_fields(plan: Plan, image: ImageLayout) -> list[dict]:
     """The state struct after overflow_count, in order: the 32-bit words, then the 16-bit low words (no padding)."""
-    num_t = "int32_t" if plan.fixed else "float"
+    num_t = NUM_TYPES[plan.numeric]
     fields = [{"ctype": num_t, "name": f"c{ch.index}_ehat", "count": ch.n, "comment": f"ê of channel {ch.name} (27)"}
               for ch in plan.channels]
     fields.append({"ctype": num_t, "name": "u", "count": len(plan.channels), "comment": "control of the previous period"})
     fields.append({"ctype": num_t, "name": "param_hi", "count": image.n_params,
                    "comment": "the adaptive quantities (offsets above): high words of the 48-bit accumulators"
                    if plan.fixed else "the adaptive quantities (offsets above)"})
-    fields.append({"ctype": "uint16_t" if plan.fixed else "float", "name": "param_lo", "count": image.n_params,
+    fields.append({"ctype": "uint16_t" if plan.fixed else num_t, "name": "param_lo", "count": image.n_params,
                    "comment": "their low 16 bits" if plan.fixed else "their compensation (value = hi + lo)"})
     return fields
 
@@ -85,12 +89,13 @@ def _channel_context(plan: Plan, ch) -> dict:
 
 def context(plan: Plan, image: ImageLayout) -> dict:
     """The template variables of a plan."""
-    target = emit.Target(plan.prefix, plan.fixed, plan.fls_eval == "sparse")
+    real_t = "double" if plan.numeric == "double" else "float"
+    target = emit.Target(plan.prefix, plan.fixed, plan.fls_eval == "sparse", real_t)
     return {
         "p": plan.prefix, "P": plan.prefix.upper(), "fixed": plan.fixed, "numeric": plan.numeric,
         "fls_eval": plan.fls_eval, "source": Path(plan.source).name, "ts_us": int(round(plan.ts * 1e6)),
         "n_ref": plan.n_ref, "channels": [_channel_context(plan, ch) for ch in plan.channels],
-        "num_t": "int32_t" if plan.fixed else "float", "state_fields": _state_fields(plan, image),
+        "num_t": NUM_TYPES[plan.numeric], "state_fields": _state_fields(plan, image),
         "accs": image.accs, "offsets": image.offsets, "n_params": image.n_params, "design_hash": image.design_hash,
         "export": {"bytes": image.total_bytes, "header_bytes": image.header_bytes, "data_bytes": image.data_bytes,
                    "param_bytes": image.param_bytes, "header": image.header},
@@ -98,7 +103,13 @@ def context(plan: Plan, image: ImageLayout) -> dict:
         "emit": functools.partial(emit.emit, target=target),
         "theta_update": functools.partial(emit.theta_update_block, target),
         "param": functools.partial(emit.param, plan.prefix.upper()),
+        # outside fixed point: the real type, its literals (suffix fs), its bytes and the integer of its bits
+        "real_t": real_t, "flit": target.lit, "lits": lambda values: ", ".join(map(target.lit, values)),
+        "fs": "f" if real_t == "float" else "", "real_bytes": 8 if real_t == "double" else 4,
+        "word_t": "uint64_t" if real_t == "double" else "uint32_t",
+        "double": plan.numeric == "double",
     }
+
 
 
 def layout(plan: Plan, image: ImageLayout, state_fields: list[dict]) -> dict:
