@@ -22,7 +22,9 @@ class BoardController:
 
     Lockstep: every step sends the measurements and waits for the control.
     Realtime: the board steps on its own timer; every step sends the latest
-    measurements and takes the next control frame the board produces.
+    measurements, numbered for the board period after the last control seen
+    (so the board judges their freshness), and takes the next control frame
+    the board produces.
     """
 
     def __init__(self, board: Board, layout: dict, realtime: bool = False):
@@ -35,7 +37,17 @@ class BoardController:
         self.reports_estimates = False
         self.diagnostics: list[proto.Diagnostics] = []
         self.deadline_misses = 0
-        self.stale_frames = 0
+        self.stale_frames = 0                # realtime: controls of ticks already past, dropped here
+        self.stale_meas = 0                  # realtime: controls saying the board dropped a stale MEAS
+        self.watchdog_safe_outputs = 0       # realtime: safe outputs after the board had stepped
+        self._stepped = False                # realtime: a control the board stepped for has come
+        self._tick = 0                       # realtime: the board period of the last control seen
+        self._tick_seq: int | None = None    # and its board seq
+
+    def _seen(self, board_seq: int) -> None:
+        """A control with this board seq came: one board period per board seq (the first is period 1)."""
+        self._tick += 1 if self._tick_seq is None else (board_seq - self._tick_seq) & 0xFFFF
+        self._tick_seq = board_seq
 
     def _states(self, u) -> list[ExternalChannelState]:
         return [ExternalChannelState(np.full(ch["n"], np.nan), float(u[c])) for c, ch in enumerate(self.channels)]
@@ -46,18 +58,28 @@ class BoardController:
     def step(self, state, y, refs, s_override=None):
         meas = proto.pack_meas(input_values(self.layout, y, refs), self.numeric)
         if self.realtime:
-            self.stale_frames += self.board.drain()      # controls of ticks already past
-            self.board.send(proto.MEAS, meas)
+            late = [f for f in self.board.drain() if f.type == proto.CTRL]   # controls of ticks already past
+            self.stale_frames += len(late)
+            if late:
+                self._seen(late[-1].seq)
+            self.board.send_meas(meas, self._tick + 1)
             frame = self.board.receive((proto.CTRL,), None, self.board.timeout_s)
             if frame is None:
                 self.board.stats.timeouts += 1
                 raise BoardError(f"board on {self.board.url} is silent: no CTRL within {self.board.timeout_s:g} s")
+            self._seen(frame.seq)
             u_raw, diag = proto.unpack_ctrl(frame.payload, len(self.channels), self.numeric)
         else:
             u_raw, diag = self.board.step(meas, len(self.channels), self.numeric)
+        if not diag.faults & proto.Fault.WATCHDOG_SAFE_OUTPUT:
+            self._stepped = True
+        elif self._stepped:                   # (before the first MEAS the output is safe too: not counted)
+            self.watchdog_safe_outputs += 1
         self.diagnostics.append(diag)
         if diag.faults & proto.Fault.DEADLINE_MISS:
             self.deadline_misses += 1
+        if diag.faults & proto.Fault.STALE_MEAS:
+            self.stale_meas += 1
         fixed = self.numeric == proto.Numeric.FIXED
         u = np.array([from_c(v, ch["u_frac"], fixed) for v, ch in zip(u_raw, self.channels)])
         return u, self._states(u), [ExternalDiagnostics() for _ in self.channels]

@@ -339,7 +339,8 @@ def cmd_build(args) -> int:
                            bench=args.bench)
     print(f"built {image['elf']} for {args.target} ({image['numeric']}, {image['fls_eval']} FLS"
           f"{', bench image' if args.bench else ''}"
-          f"{', small code: the fast one does not fit' if image['small_code'] else ''})")
+          f"{', small code: the fast one does not fit' if image['small_code'] else ''}"
+          f"{', no PARAM_WRITE: no RAM for its staging buffer' if not image['param_write'] else ''})")
     print(f"flash {image['flash_bytes']} of {image['flash_limit']} bytes, static RAM {image['ram_bytes']} "
           f"+ {image['stack_reserve']} stack of {image['ram_limit']} bytes")
     return 0
@@ -355,7 +356,7 @@ def cmd_flash(args) -> int:
 
 def cmd_hil(args) -> int:
     config = _load(args)
-    options = HilOptions(args.target, args.port, args.duration, args.realtime, args.watchdog, args.timeout)
+    options = HilOptions(args.target, args.port, args.duration, args.realtime, args.watchdog, args.timeout, args.baud)
     out = Path(args.out)
     done = pipeline.hil(config, out, options, _codegen_options(args))
     s = done.summary
@@ -371,7 +372,13 @@ def cmd_hil(args) -> int:
     lost = _lost(s["metrics"])
     if lost:
         return _fail(f"the board's run is lost: {lost}; trace and hil.json kept in {out}/")
+    missed = pipeline.hil_misses(s)
+    if missed and not args.allow_misses:
+        return _fail(f"the board's run {missed} (--allow-misses to accept); trace and hil.json kept in {out}/")
+    if missed:
+        print(f"it3gen: warning: the board's run {missed}", file=sys.stderr)
     return 0
+
 
 
 def cmd_bench(args) -> int:
@@ -566,6 +573,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: safe output after this many seconds without measurements (default 0.1)")
     p.add_argument("--timeout", type=_positive_float, default=HilOptions.timeout,
                    help="seconds before a board counts as silent")
+    p.add_argument("--baud", type=_positive_int,
+                   help="the link's baud: the port's (default 1000000), or what to assume for an emulator's")
+    p.add_argument("--allow-misses", action="store_true",
+                   help="deadline misses, watchdog safe outputs and dropped frames are a warning, not a failure")
     p.add_argument("--out", default="out/hil", help="output directory (default out/hil)")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_hil)

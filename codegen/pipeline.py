@@ -36,7 +36,7 @@ from .config import Config, load_config, model_gains_at_x0
 from .controller import CONTROLLERS, FLS_VARIANTS, Controller
 from .design import design
 from .fls import KINDS as FLS_KINDS
-from .errors import ConfigError, DoesNotFit, RunFailed
+from .errors import ConfigError, DoesNotFit, RunFailed, counted
 from .fileio import write_directory, write_json
 from .ir import Plan
 from .logs import read_log
@@ -52,6 +52,7 @@ from .sweep import SweepOptions, SweepResult, run_sweep
 NUMERIC_MODES = ("fixed", "float")
 FLS_EVALS = ("sparse", "dense")
 HIL_TARGETS = {"qemu-stm32f1": "stm32f1", "qemu-atmega328p": "atmega328p", "host": "host"}
+PORT_BAUD = 1_000_000            # a board on --port without --baud: the firmware's default (docs/firmware.md)
 BENCH_VARIANTS = {"fixed_sparse": ("fixed", "sparse"), "float_sparse": ("float", "sparse"),
                   "fixed_dense": ("fixed", "dense")}
 
@@ -112,6 +113,7 @@ class HilOptions:
     realtime: bool = False                  # the board steps on its own timer
     watchdog: float = 0.1                   # realtime: safe output after this long without measurements, s
     timeout: float = 2.0                    # seconds before a board counts as silent
+    baud: int | None = None                 # the link: the port's baud, or what to assume for an emulator's
 
     def __post_init__(self):
         if (self.target is None) == (self.port is None):
@@ -351,7 +353,9 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     A bench image replays measurements: ``recorded`` (per step ``(y, refs)``), else
     :func:`bench_measurements`. An AVR image whose fast
     form overflows the flash is rebuilt with the products not inlined
-    (``<P>_SMALL_CODE``). Raises DoesNotFit when the image exceeds the target.
+    (``<P>_SMALL_CODE``), and one that then overflows the RAM without the
+    PARAM_WRITE staging buffer (``IT3_NO_PARAM_WRITE``: the board takes no
+    parameter image). Raises DoesNotFit when the image exceeds the target.
     """
     from .firmware import TARGETS, bench_inputs, check_fit, glue_files, make, sizes, stack_reserve, step_stack
     out = Path(out)
@@ -370,19 +374,26 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
         size["stack_bytes"] = stack_reserve(spec, step_stack(out / "build", layout["prefix"]))
         return elf, size
 
-    try:
-        elf, size = build_with(())
-        small_code = spec.small_code_fallback and size["flash_bytes"] > spec.flash_bytes
-    except DoesNotFit:                 # the linker's overflow
-        if not spec.small_code_fallback:
-            raise
-        small_code = True
-    if small_code:                     # products not inlined: smaller and slower (docs/fixed-point.md)
-        elf, size = build_with((f"{layout['prefix'].upper()}_SMALL_CODE",))
+    small = f"{layout['prefix'].upper()}_SMALL_CODE"     # products not inlined (docs/fixed-point.md)
+    candidates = [()] + ([(small,)] if spec.small_code_fallback else [])
+    if spec.param_write_fallback and not bench:    # no RAM for a second copy of the parameters
+        candidates += [defines + ("IT3_NO_PARAM_WRITE",) for defines in candidates]
+    for defines in candidates:                     # the first that fits; the last one's error else
+        last = defines == candidates[-1]
+        try:
+            elf, size = build_with(defines)
+        except DoesNotFit:
+            if last:
+                raise
+            continue
+        if last or (size["flash_bytes"] <= spec.flash_bytes
+                    and size["ram_bytes"] + size["stack_bytes"] <= spec.ram_bytes):
+            break
+    small_code, param_write = small in defines, "IT3_NO_PARAM_WRITE" not in defines
     image = {"target": target, "elf": str(elf), "flash_bytes": size["flash_bytes"], "ram_bytes": size["ram_bytes"],
              "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes, "stack_reserve": size["stack_bytes"],
              "numeric": layout["numeric"], "fls_eval": layout["fls_eval"], "prefix": layout["prefix"],
-             "bench": bench, "small_code": small_code}
+             "bench": bench, "small_code": small_code, "param_write": param_write}
     write_json(out / "build.json", image)
     check_fit(spec, size)
     return {**image, "layout": layout}
@@ -435,8 +446,8 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
     with ``port``, the board there must already run this design.
     """
     from hil import emulators
-    from hil.harness import Board, BoardError
-    from hil.protocol import Mode
+    from hil.harness import Board, BoardError, realtime_baud
+    from hil.protocol import REVISION, Mode
 
     from .board import BoardController
     out = Path(out)
@@ -447,6 +458,16 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
         layout, elf = image["layout"], image["elf"]
     else:
         layout, elf = generate(config, out / "firmware" / "gen", options).layout, None
+    n_ch = len(layout["channels"])
+    expected = 4 * (n_ch + layout["n_ref"])
+    link_baud = hil_options.baud or (emulators.LINK_BAUD[hil_options.target] if hil_options.target else PORT_BAUD)
+    needed_baud = realtime_baud(expected, 4 * n_ch, config.ts) if hil_options.realtime else 0
+    if needed_baud > link_baud:
+        where = f"the link of {hil_options.target}" if hil_options.target and not hil_options.baud else "the link"
+        raise ConfigError("--realtime", f"ts = {1e3 * config.ts:g} ms needs a link of at least {needed_baud} baud "
+                                        f"(one MEAS and one CTRL a period, 10 bits a byte); {where} carries "
+                                        f"{link_baud} baud: run lockstep, or use a board at {needed_baud} baud "
+                                        f"or more (--port, --baud)")
     reference = run(scenario, progress=False)
     if hil_options.target == "qemu-stm32f1":
         link = emulators.qemu_stm32f1(elf, icount=not hil_options.realtime, log_dir=out)
@@ -456,10 +477,12 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
         link = emulators.host_pty(elf, log_dir=out)
     else:
         link = contextlib.nullcontext(types.SimpleNamespace(url=hil_options.port))
-    n_ch = len(layout["channels"])
-    with link as emu, Board(emu.url, timeout_s=hil_options.timeout, log_path=out / "serial.log") as board:
+    with link as emu, Board(emu.url, timeout_s=hil_options.timeout, log_path=out / "serial.log",
+                            baudrate=link_baud) as board:
         info = board.connect()
-        expected = 4 * (n_ch + layout["n_ref"])
+        if info.protocol_version != REVISION:
+            raise BoardError(f"the board speaks protocol revision {info.protocol_version}, this host "
+                             f"revision {REVISION}: build and flash the firmware again")
         if info.input_bytes != expected or info.prefix != layout["prefix"]:
             raise BoardError(f"the board runs {info.prefix!r} with {info.input_bytes}-byte inputs, "
                              f"this design is {layout['prefix']!r} with {expected}")
@@ -485,7 +508,8 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
         "max_latency_ms": 1e3 * max(stats.latencies_s, default=0.0),
         "median_latency_ms": 1e3 * float(np.median(stats.latencies_s)) if stats.latencies_s else 0.0,
         "closed_loop_rms_rel_diff": rms_rel_diff(reference, result),
-        "deadline_misses": ctrl.deadline_misses, "stale_frames": ctrl.stale_frames,
+        "deadline_misses": ctrl.deadline_misses, "stale_frames": ctrl.stale_frames, "stale_meas": ctrl.stale_meas,
+        "watchdog_safe_outputs": ctrl.watchdog_safe_outputs, "link_baud": link_baud, "needed_baud": needed_baud,
         "overflow_count": diags[-1].overflow_count if diags else 0,
         "faults": functools.reduce(lambda acc, d: acc | d.faults, diags, 0),
         "step_cycles_median": cycles[len(cycles) // 2], "step_cycles_max": cycles[-1],
@@ -493,6 +517,21 @@ def hil(config: Config, out: Path, hil_options: HilOptions, options: CodegenOpti
     }
     write_json(out / "hil.json", summary)
     return HilRun(result, summary, reference)
+
+
+def hil_misses(s: dict) -> str | None:
+    """What of a HIL run's timing and link went wrong, as one phrase; None if nothing did."""
+    counts = [(s["deadline_misses"], "deadline miss", "deadline misses"),
+              (s["watchdog_safe_outputs"], "watchdog safe output"),
+              (s["stale_meas"], "stale measurement frame dropped by the board",
+               "stale measurement frames dropped by the board"),
+              (s["stale_frames"], "late control frame dropped by the host",
+               "late control frames dropped by the host"),
+              (s["board_rx_errors"], "bad frame dropped by the board", "bad frames dropped by the board"),
+              (s["crc_errors"] + s["framing_errors"], "bad frame dropped by the host",
+               "bad frames dropped by the host")]
+    named = [counted(*c) for c in counts if c[0]]
+    return f"had {', '.join(named)}" if named else None
 
 
 def bench(config: Config, out: Path, target: str, options: CodegenOptions = CodegenOptions(),

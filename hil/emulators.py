@@ -57,6 +57,13 @@ STOP_TIMEOUT_S = 3.0            # SIGTERM -> SIGKILL
 ICOUNT = "shift=0,align=off,sleep=off"
 
 
+
+# What each emulated link carries host to board while the board runs in realtime, in baud (10 bits a
+# byte), measured (docs/firmware.md, "Emulators"): QEMU hands the guest's USART a byte only once the
+# previous one was read, far below the 1 Mbaud the firmware is built for; the board to host direction
+# is faster. The host build's pseudo-terminal is a memory copy.
+LINK_BAUD = {"qemu-stm32f1": 20_000, "qemu-atmega328p": 16_000, "host": 10_000_000}
+
 class EmulatorError(RuntimeError):
     """An emulator could not be started or misbehaved."""
 

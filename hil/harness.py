@@ -10,6 +10,7 @@ log. It moves bytes and frames only; what they mean for a design is
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -20,6 +21,13 @@ from . import protocol as proto
 
 class BoardError(Exception):
     """The board did not answer, or answered wrongly; the message is one line."""
+
+
+def realtime_baud(input_bytes: int, output_bytes: int, ts: float) -> int:
+    """Baud (10 bits a byte, 8N1) a realtime run needs: one MEAS host to board and one CTRL board to
+    host every period, each direction on its own wire, so the larger of the two frames sets it."""
+    per_period = max(proto.wire_bytes(input_bytes), proto.wire_bytes(output_bytes + proto.DIAG_BYTES))
+    return math.ceil(10 * per_period / ts)
 
 
 @dataclasses.dataclass
@@ -43,6 +51,7 @@ class Board:
         self.timeout_s = timeout_s
         self.decoder = proto.Decoder()
         self.seq = 0
+        self.start_seq = 0               # seq of the last START: realtime MEAS seqs count periods from it
         self.stats = LinkStats()
         self.pending: list[proto.Frame] = []
         self.log = open(log_path, "w", encoding="ascii") if log_path else None
@@ -102,11 +111,10 @@ class Board:
                         self.pending.append(frame)
                 self.pending = self.pending[-64:]
 
-    def drain(self) -> int:
-        """Read what has arrived and drop the pending frames (stale controls in realtime mode)."""
+    def drain(self) -> list[proto.Frame]:
+        """Read what has arrived and drop the pending frames (stale controls in realtime mode); returns them."""
         self.receive((), None, 0.0)
-        dropped = len(self.pending)
-        self.pending.clear()
+        dropped, self.pending = self.pending, []
         return dropped
 
     def request(self, msg_type: int, payload: bytes, reply_types: tuple[int, ...], retries: int = 2) -> proto.Frame:
@@ -126,12 +134,13 @@ class Board:
         raise BoardError(f"board on {self.url} is silent: no reply to {proto.MsgType(msg_type).name} "
                          f"after {retries + 1} tries of {self.timeout_s:g} s")
 
-    def command(self, msg_type: int, payload: bytes = b"") -> None:
+    def command(self, msg_type: int, payload: bytes = b"") -> int:
+        """A request answered by ACK; BoardError naming the reason unless it is OK. Returns its seq."""
         frame = self.request(msg_type, payload, (proto.ACK,))
         ack = proto.unpack_ack(frame.payload)
         if not ack.ok:
-            raise BoardError(f"board refused {proto.MsgType(msg_type).name}: "
-                             f"{proto.AckStatus(ack.status).name.lower().replace('_', ' ')}")
+            raise BoardError(f"board refused {proto.MsgType(msg_type).name}: {proto.ack_reason(ack.status)}")
+        return frame.seq
 
     def connect(self, within_s: float = 10.0) -> proto.Info:
         """Wait for a booting board: INFO every 0.2 s until it answers (not counted as timeouts).
@@ -153,7 +162,11 @@ class Board:
         return proto.unpack_info(self.request(proto.INFO, b"", (proto.INFO_REPLY,)).payload)
 
     def start(self, mode: int, timeout_periods: int = 0) -> None:
-        self.command(proto.START, proto.pack_start(mode, timeout_periods))
+        self.start_seq = self.command(proto.START, proto.pack_start(mode, timeout_periods))
+
+    def send_meas(self, meas: bytes, period: int) -> None:
+        """Realtime: the measurements for the board's ``period`` (1 = the first tick after START)."""
+        self.send(proto.MEAS, meas, (self.start_seq + period) & 0xFFFF)
 
     def stop(self) -> None:
         self.command(proto.STOP)
@@ -181,6 +194,9 @@ class Board:
         return data[:size]
 
     def write_params(self, image: bytes, chunk: int = 48) -> None:
+        """Stage the image and commit it; BoardError with the board's reason (bad crc, out of range, ...)
+        if refused, the board then keeps its previous parameters and refuses START until a good commit
+        or RESET."""
         for offset in range(0, len(image), chunk):
             self.command(proto.PARAM_WRITE, proto.pack_param_write(offset, image[offset:offset + chunk]))
         self.command(proto.PARAM_COMMIT)

@@ -23,7 +23,8 @@ from typing import Sequence
 
 # ---- sizes (it3_protocol.h) ------------------------------------------------
 
-VERSION = 1
+VERSION = 1                  # the frame format: every frame's first byte
+REVISION = 2                 # the messages' meaning: INFO_REPLY.protocol_version (docs/protocol.md)
 MAX_PAYLOAD = 200
 HEADER_BYTES = 4
 CRC_BYTES = 2
@@ -76,7 +77,7 @@ class Fault(enum.IntFlag):
     DEADLINE_MISS = 0x0001
     WATCHDOG_SAFE_OUTPUT = 0x0002
     BAD_INPUT_LENGTH = 0x0004
-    PARAM_IMPORT_FAILED = 0x0008
+    STALE_MEAS = 0x0010          # realtime: a MEAS older than timeout_periods was dropped (0x0008 is retired)
 
 
 class AckStatus(enum.IntEnum):
@@ -86,6 +87,18 @@ class AckStatus(enum.IntEnum):
     IMPORT_FAILED = 3
     UNKNOWN_TYPE = 4
     BAD_STATE = 5
+    BAD_HEADER = 6               # PARAM_COMMIT: the staged image is not this design's
+    BAD_CRC = 7                  # PARAM_COMMIT: its checksum is wrong
+    OUT_OF_RANGE = 8             # PARAM_COMMIT: a parameter is outside its box
+    PARAMS_PENDING = 9           # START: staged bytes not committed, or the last commit refused
+
+
+def ack_reason(status: int) -> str:
+    """An ACK status in words ("bad crc"), also one this host does not know."""
+    try:
+        return AckStatus(status).name.lower().replace("_", " ")
+    except ValueError:
+        return f"status {status}"
 
 
 # ---- frames -----------------------------------------------------------------
@@ -298,6 +311,12 @@ def unpack_values(data: bytes, numeric: int) -> list:
     if len(data) % 4:
         raise ValueError(f"{n_bytes(len(data))} is not a whole number of 4-byte values")
     return list(struct.unpack(f"<{len(data) // 4}{fmt}", data))
+
+
+def wire_bytes(payload_bytes: int) -> int:
+    """Bytes a frame with this payload takes on the wire: header, CRC, COBS and the delimiter."""
+    decoded = HEADER_BYTES + payload_bytes + CRC_BYTES
+    return decoded + decoded // 254 + 2
 
 
 def pack_meas(values: Sequence[float], numeric: int) -> bytes:

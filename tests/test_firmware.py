@@ -134,6 +134,8 @@ class Link:
         self.queue: list[P.Frame] = []
         self.seq = 0
         self.last_board_seq: int | None = None
+        self.start_seq = 0                        # realtime: seq of the START
+        self.rt_tick = 0                          # realtime: board period of the last CTRL read
 
     def close(self) -> None:
         self.ser.close()
@@ -280,7 +282,7 @@ def test_build_is_warning_free_and_fits(firmware, target, bench):
 def test_info(link):
     seq = link.send(P.INFO)
     info = P.unpack_info(link.recv(P.INFO_REPLY, seq).payload)
-    assert info == P.Info(protocol_version=P.VERSION, numeric=P.Numeric.FIXED, n_channels=1, reserved=0,
+    assert info == P.Info(protocol_version=P.REVISION, numeric=P.Numeric.FIXED, n_channels=1, reserved=0,
                           input_bytes=INPUT_BYTES, output_bytes=4, export_bytes=IMAGE_BYTES, ts_us=TS_US,
                           prefix="stub")
 
@@ -447,13 +449,21 @@ def test_param_write_commit_read_back(link):
     m2 = StubModel()
     m2.theta = list(theta)
     u, d, _ = link.ctrl(meas(Q))
-    assert u == [m2.step(Q, 0)] and d.faults & P.Fault.PARAM_IMPORT_FAILED == 0
+    assert u == [m2.step(Q, 0)] and d.faults == 0
     assert link.ack(P.STOP).status == P.AckStatus.OK
     assert link.read_image() == m2.image()
 
 
-@pytest.mark.parametrize("corruption", ["data", "crc", "magic", "range", "partial"])
-def test_corrupted_image_is_refused(link, corruption):
+REFUSAL = {"data": P.AckStatus.BAD_CRC, "crc": P.AckStatus.BAD_CRC, "magic": P.AckStatus.BAD_HEADER,
+           "range": P.AckStatus.OUT_OF_RANGE, "partial": P.AckStatus.BAD_CRC}
+
+
+@pytest.mark.parametrize("corruption", list(REFUSAL))
+def test_corrupted_image_is_refused_and_the_parameters_stay(link, corruption):
+    """Issue 11 item 2: staged bytes are not the controller's until a good commit; START waits for one."""
+    good_theta = [(-1) ** k * k * 5000 for k in range(N_THETA)]
+    link.write_image(make_image(good_theta))
+    assert link.ack(P.PARAM_COMMIT).status == P.AckStatus.OK
     theta = [k * 1000 for k in range(N_THETA)]
     image = bytearray(make_image(theta))
     if corruption == "data":
@@ -464,22 +474,26 @@ def test_corrupted_image_is_refused(link, corruption):
         image[:] = make_image(theta, magic=0x1234)
     elif corruption == "range":
         image[:] = make_image([THETA_MAX + 1] + theta[1:])
-    if corruption == "partial":
-        link.write_image(bytes(image[:40]))
-    else:
-        link.write_image(bytes(image))
-    assert link.ack(P.PARAM_COMMIT).status == P.AckStatus.IMPORT_FAILED
-    assert link.read_image() == INIT_IMAGE                          # state re-initialised
+    link.write_image(bytes(image[:40]) if corruption == "partial" else bytes(image))
+    assert link.read_image() == make_image(good_theta)              # written, not committed: not applied
+    assert link.ack(P.START, P.pack_start(P.Mode.LOCKSTEP, 0)).status == P.AckStatus.PARAMS_PENDING
+    assert link.ack(P.MEAS, meas(Q)).status == P.AckStatus.BAD_STATE   # not running
+    assert link.ack(P.PARAM_COMMIT).status == REFUSAL[corruption]
+    assert link.read_image() == make_image(good_theta)              # refused: the previous parameters
+    assert link.ack(P.START, P.pack_start(P.Mode.LOCKSTEP, 0)).status == P.AckStatus.PARAMS_PENDING
+    if corruption == "magic":                                       # RESET discards the update
+        assert link.ack(P.RESET).status == P.AckStatus.OK
+        good_theta = [0] * N_THETA
+    else:                                                           # so does a good commit
+        link.write_image(make_image(good_theta))
+        assert link.ack(P.PARAM_COMMIT).status == P.AckStatus.OK
     assert link.ack(P.START, P.pack_start(P.Mode.LOCKSTEP, 0)).status == P.AckStatus.OK
+    model = StubModel()
+    model.theta = list(good_theta)
     u, d, _ = link.ctrl(meas(Q))
-    assert u == [-2 * Q] and d.faults & P.Fault.PARAM_IMPORT_FAILED
+    assert u == [model.step(Q, 0)] and d.faults == 0
     assert link.ack(P.STOP).status == P.AckStatus.OK
-    # a good image clears the fault
-    link.write_image(make_image(theta))
-    assert link.ack(P.PARAM_COMMIT).status == P.AckStatus.OK
-    assert link.ack(P.START, P.pack_start(P.Mode.LOCKSTEP, 0)).status == P.AckStatus.OK
-    u, d, _ = link.ctrl(meas(Q))
-    assert d.faults & P.Fault.PARAM_IMPORT_FAILED == 0
+    assert link.read_image() == model.image()
 
 
 def _rt_ctrl(link: Link, what: str = "(realtime CTRL)"):
@@ -487,17 +501,38 @@ def _rt_ctrl(link: Link, what: str = "(realtime CTRL)"):
     u, d = P.unpack_ctrl(f.payload, 1, P.Numeric.FIXED)
     if link.last_board_seq is not None:
         assert f.seq == (link.last_board_seq + 1) & 0xFFFF, "realtime CTRL: board seq not consecutive"
+    link.rt_tick += 1
     link.last_board_seq = f.seq
     return u[0], d
 
 
+def _rt_start(link: Link, timeout: int) -> None:
+    """START realtime; the CTRLs that follow are periods 1, 2, ..."""
+    link.last_board_seq, link.rt_tick = None, 0
+    link.start_seq = link.send(P.START, P.pack_start(P.Mode.REALTIME, timeout))
+    assert P.unpack_ack(link.recv(P.ACK, link.start_seq).payload).status == P.AckStatus.OK
+
+
+def _rt_meas(link: Link, payload: bytes, period_offset: int = 1) -> None:
+    """A realtime MEAS for the period after the last CTRL read, plus period_offset - 1."""
+    link.send(P.MEAS, payload, (link.start_seq + link.rt_tick + period_offset) & 0xFFFF)
+
+
+def _rt_catch_up(link: Link) -> tuple[int, P.Diagnostics]:
+    """Read every CTRL that has arrived (at least one): rt_tick is then the board's period."""
+    u, d = _rt_ctrl(link)
+    link._pump()
+    while any(f.type == P.CTRL for f in link.queue):
+        u, d = _rt_ctrl(link)
+    return u, d
+
+
 def test_realtime_watchdog_falls_back_to_safe_output(link):
     timeout = 20                                           # periods (1 ms each)
-    link.last_board_seq = None
-    assert link.ack(P.START, P.pack_start(P.Mode.REALTIME, timeout)).status == P.AckStatus.OK
+    _rt_start(link, timeout)
     u, d = _rt_ctrl(link)                                  # before any MEAS: safe output, flagged
     assert u == 0 and d.faults & P.Fault.WATCHDOG_SAFE_OUTPUT and d.step_cycles == 0
-    link.send(P.MEAS, meas(3 * Q))
+    _rt_meas(link, meas(3 * Q))
     stepped = 0
     deadline = time.monotonic() + 20
     while True:                                            # safe ... then exactly `timeout` steps
@@ -516,11 +551,12 @@ def test_realtime_watchdog_falls_back_to_safe_output(link):
         u, d = _rt_ctrl(link)
         assert u == 0 and d.faults & P.Fault.WATCHDOG_SAFE_OUTPUT
     # a new MEAS brings the controller back; a bad one is dropped and flagged in the next CTRL
-    link.send(P.MEAS, meas(-Q))
+    _rt_catch_up(link)
+    _rt_meas(link, meas(-Q))
     while (c := _rt_ctrl(link, "(realtime CTRL after a new MEAS)"))[1].faults & P.Fault.WATCHDOG_SAFE_OUTPUT:
         pass
     assert c[0] == 2 * Q
-    link.send(P.MEAS, meas(Q)[:-2])
+    _rt_meas(link, meas(Q)[:-2])
     while not (c := _rt_ctrl(link, "(CTRL flagging the bad MEAS)"))[1].faults & P.Fault.BAD_INPUT_LENGTH:
         pass
     assert c[0] in (2 * Q, 0)                              # the good MEAS's control, or safe if it timed out
@@ -530,10 +566,42 @@ def test_realtime_watchdog_falls_back_to_safe_output(link):
     assert late == [], f"{len(late)} CTRL frames after STOP"
 
 
+def test_realtime_stale_measurements_are_dropped(link):
+    """Issue 11 item 7: a MEAS counts by its seq (its period), not by its arrival: frames more than
+    timeout periods away from the board's period clock, as a link's queue delivers them, are dropped
+    and do not feed the watchdog.  START's seq is set so that the MEAS seqs wrap past 0xFFFF."""
+    timeout = 20
+    link.seq = 0xFFFC                                      # START seq 0xFFFD: period 3 is seq 0x0000
+    _rt_start(link, timeout)
+    _rt_catch_up(link)
+    _rt_meas(link, meas(3 * Q))                            # fresh: stepped on
+    while (c := _rt_ctrl(link, "(CTRL on the fresh MEAS)"))[1].faults & P.Fault.WATCHDOG_SAFE_OUTPUT:
+        pass
+    assert c[0] == -6 * Q and not c[1].faults & P.Fault.STALE_MEAS
+    while not (c := _rt_ctrl(link, "(watchdog)"))[1].faults & P.Fault.WATCHDOG_SAFE_OUTPUT:
+        pass
+    _rt_catch_up(link)
+    # a queue's worth of old frames (and one from too far ahead): none of them brings the control back
+    for age in range(timeout + 2, timeout + 12):
+        _rt_meas(link, meas(5 * Q), 1 - age)
+    _rt_meas(link, meas(5 * Q), timeout + 5)
+    flagged = 0
+    for _ in range(3 * timeout):
+        u, d = _rt_ctrl(link, "(CTRL after stale MEAS)")
+        assert u == 0 and d.faults & P.Fault.WATCHDOG_SAFE_OUTPUT, (u, d)
+        flagged += bool(d.faults & P.Fault.STALE_MEAS)
+    assert flagged >= 1, "no CTRL flagged STALE_MEAS"
+    _rt_catch_up(link)
+    _rt_meas(link, meas(-Q))                               # fresh again: the controller is back
+    while (c := _rt_ctrl(link, "(CTRL after a fresh MEAS)"))[1].faults & P.Fault.WATCHDOG_SAFE_OUTPUT:
+        pass
+    assert c[0] == 2 * Q
+    assert link.ack(P.STOP).status == P.AckStatus.OK
+
+
 def test_realtime_without_watchdog_and_reset_while_running(link):
-    link.last_board_seq = None
-    assert link.ack(P.START, P.pack_start(P.Mode.REALTIME, 0)).status == P.AckStatus.OK
-    link.send(P.MEAS, meas(80 * Q))                        # saturates: one overflow per step
+    _rt_start(link, 0)
+    link.send(P.MEAS, meas(80 * Q), 0x1234)                # no watchdog: any seq is taken                        # saturates: one overflow per step
     n, last_ov = 0, 0
     while n < 60:                                          # timeout 0: steps on the one MEAS forever
         u, d = _rt_ctrl(link)

@@ -19,7 +19,7 @@ from codegen.verify import CLibrary, compile_shared
 from hil import emulators, protocol as P
 from codegen.interface import input_values
 from codegen.board import BoardController
-from hil.harness import Board
+from hil.harness import Board, BoardError
 
 from conftest import EXAMPLES, run_cli
 
@@ -31,14 +31,17 @@ FJ = EXAMPLES / "flexible_joint.toml"
 @pytest.mark.parametrize("target", ["qemu-stm32f1", "qemu-atmega328p"])
 def test_hil_example2_on_emulated_board(target, tmp_path):
     proc = run_cli("hil", str(FJ), "--target", target, "--duration", "2", "--out", str(tmp_path), "--quiet")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
     hil = json.loads((tmp_path / "hil.json").read_text())
+    if target == "qemu-stm32f1":              # the step fits the 1 ms period: a clean run
+        assert proc.returncode == 0 and hil["deadline_misses"] == 0, proc.stdout + proc.stderr
+    else:                                     # an AVR step outlasts it: a failure, named (issue 11 item 8)
+        assert proc.returncode == 1 and hil["deadline_misses"] > 0, proc.stdout + proc.stderr
+        assert f"had {hil['deadline_misses']} deadline misses (--allow-misses to accept)" in proc.stderr
     assert hil["T"] == pytest.approx(2.0)
     assert hil["frames"] >= 2000
     assert hil["closed_loop_rms_rel_diff"] <= 0.02
     assert hil["crc_errors"] == 0 and hil["timeouts"] == 0 and hil["board_rx_errors"] == 0
     assert hil["overflow_count"] == 0
-    # an AVR step may outlast the 1 ms period of Example 2 (reported, harmless in lockstep)
     assert hil["faults"] & ~int(P.Fault.DEADLINE_MISS) == 0
     if target == "qemu-stm32f1":              # QEMU's AVR timers do not count cycles
         assert hil["step_cycles_median"] > 0
@@ -102,11 +105,53 @@ def test_board_learns_exactly_what_the_host_c_learns(fj_images, target, tmp_path
         assert board.read_params(layout["export_bytes"]) == image
         bad = bytearray(image)
         bad[40] ^= 0x10
-        with pytest.raises(Exception, match="refused PARAM_COMMIT"):
+        with pytest.raises(BoardError, match="refused PARAM_COMMIT: bad crc"):
             board.write_params(bytes(bad))
-        # refused: the board is back at its initial parameters, and still answers
-        assert board.read_params(layout["export_bytes"]) == lib.export(lib.new_state())
+        # refused: the board keeps the parameters it had, and still answers
+        assert board.read_params(layout["export_bytes"]) == image
         assert board.info().prefix == layout["prefix"]
+
+
+IMAGE_HEADER = 12        # "IT3L", version, numeric mode, design hash u32, data length u16 (templates/image.c.j2)
+
+
+def _out_of_range(image: bytes) -> bytes:
+    """The image with its first parameter's high word far outside its box, and a correct checksum."""
+    body = bytearray(image[:-2])
+    body[IMAGE_HEADER:IMAGE_HEADER + 4] = (0x7FFF0000).to_bytes(4, "little")
+    return bytes(body) + P.crc16(bytes(body)).to_bytes(2, "little")
+
+
+@pytest.mark.slow
+def test_an_image_the_board_refuses_is_never_used(fj_images, tmp_path):
+    """Issue 11 item 2, the reported scenario: an out-of-range image written but not committed, then
+    START, was acknowledged and the first step output u = -2471 N·m.  Now START is refused until a
+    good commit or RESET, and the refused commit keeps the previous parameters (PARAM_READ)."""
+    images, layout, lib = fj_images
+    y, refs = _measurements(1)[0]
+    with _emulator("host", images["host"]["elf"], tmp_path) as emu, \
+            Board(emu.url, timeout_s=5.0, log_path=tmp_path / "serial.log") as board:
+        board.connect()
+        board.reset()
+        before = board.read_params(layout["export_bytes"])
+        bad = _out_of_range(before)
+        assert bad != before
+        for offset in range(0, len(bad), 48):                   # the host dies before PARAM_COMMIT
+            board.command(P.PARAM_WRITE, P.pack_param_write(offset, bad[offset:offset + 48]))
+        with pytest.raises(BoardError, match="refused START: params pending"):
+            board.start(P.Mode.LOCKSTEP, 0)
+        assert board.read_params(layout["export_bytes"]) == before
+        with pytest.raises(BoardError, match="refused PARAM_COMMIT: out of range"):
+            board.command(P.PARAM_COMMIT)
+        assert board.read_params(layout["export_bytes"]) == before
+        with pytest.raises(BoardError, match="refused START: params pending"):
+            board.start(P.Mode.LOCKSTEP, 0)
+        board.reset()                                            # discards the update
+        board.start(P.Mode.LOCKSTEP, 0)
+        ctrl = BoardController(board, layout)
+        u_board, _, _ = ctrl.step(ctrl.initial_state(), y, refs)
+        assert np.array_equal(u_board, lib.step(lib.new_state(), *lib.quantize(y, refs)))
+        board.stop()
 
 
 @pytest.mark.slow
@@ -193,3 +238,56 @@ def test_build_falls_back_to_small_code_when_the_fast_image_overflows_flash(tmp_
     image = pipeline.build(load_config(FJ), tmp_path, "atmega328p")
     assert image["small_code"] and image["flash_bytes"] <= limit
     assert "CTL_SMALL_CODE" in (tmp_path / "build" / "flags.txt").read_text()
+
+
+@pytest.mark.slow
+def test_realtime_refused_when_the_link_cannot_carry_it(tmp_path):
+    """Issue 11 item 7: 1 kHz of MEAS and CTRL frames overran QEMU's emulated USART (the watchdog
+    then judged queued frames fresh); the harness now refuses the rate, naming the baud it needs."""
+    proc = run_cli("hil", str(FJ), "--target", "qemu-stm32f1", "--realtime", "--duration", "5",
+                   "--out", str(tmp_path), "--quiet")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "needs a link of at least 320000 baud" in lines[0] and "20000 baud" in lines[0]
+    assert not (tmp_path / "serial.log").exists()                 # refused before any emulator ran
+
+
+def _fake_hil(monkeypatch, **summary):
+    """cmd_hil on a canned run: a clean realtime summary with ``summary`` on top."""
+    import types
+    from codegen import pipeline
+    s = {"target": "host", "mode": "realtime", "frames": 100, "crc_errors": 0, "framing_errors": 0,
+         "timeouts": 0, "max_latency_ms": 0.1, "closed_loop_rms_rel_diff": 0.01, "deadline_misses": 0,
+         "watchdog_safe_outputs": 0, "stale_meas": 0, "stale_frames": 0, "board_rx_errors": 0,
+         "metrics": {"warnings": [], "lost": [None]}, **summary}
+    monkeypatch.setattr(pipeline, "load", lambda *a: types.SimpleNamespace(source="x.toml"))
+    monkeypatch.setattr(pipeline, "hil", lambda *a: types.SimpleNamespace(
+        summary=s, result=types.SimpleNamespace(diverged=None)))
+
+
+@pytest.mark.parametrize("allow", [False, True])
+def test_hil_misses_fail_the_run_unless_allowed(monkeypatch, capsys, tmp_path, allow):
+    """Issue 11 item 8: deadline misses, watchdog safe outputs and dropped frames are a failure."""
+    from codegen import cli
+    _fake_hil(monkeypatch, deadline_misses=887, watchdog_safe_outputs=3, stale_meas=2, stale_frames=1)
+    argv = ["hil", "x.toml", "--target", "host", "--realtime", "--out", str(tmp_path)]
+    assert cli.main(argv + (["--allow-misses"] if allow else [])) == (0 if allow else 1)
+    err = capsys.readouterr().err.strip().splitlines()
+    what = ("had 887 deadline misses, 3 watchdog safe outputs, 2 stale measurement frames dropped by the "
+            "board, 1 late control frame dropped by the host")
+    assert err == ([f"it3gen: warning: the board's run {what}"] if allow else
+                   [f"it3gen: error: the board's run {what} (--allow-misses to accept); "
+                    f"trace and hil.json kept in {tmp_path}/"])
+
+
+def test_a_lost_loop_fails_even_with_allow_misses(monkeypatch, capsys, tmp_path):
+    from codegen import cli
+    _fake_hil(monkeypatch, deadline_misses=5, metrics={"warnings": [], "lost": [{"message": "channel a is lost"}]})
+    assert cli.main(["hil", "x.toml", "--target", "host", "--allow-misses", "--out", str(tmp_path)]) == 1
+    assert "the board's run is lost: channel a is lost" in capsys.readouterr().err
+
+
+def test_a_clean_run_passes(monkeypatch, tmp_path):
+    from codegen import cli
+    _fake_hil(monkeypatch)
+    assert cli.main(["hil", "x.toml", "--target", "host", "--realtime", "--out", str(tmp_path)]) == 0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import shutil
 import struct
 import subprocess
@@ -58,7 +59,9 @@ def test_constants_mirror_the_header():
         if flag.value:
             assert f"IT3P_FAULT_{flag.name}" in header and f"0x{flag.value:04X}u" in header
     for status in P.AckStatus:
-        assert f"IT3P_ACK_{status.name}" in header
+        assert re.search(rf"#define IT3P_ACK_{status.name} +{status.value}u", header), status
+    assert re.search(rf"#define IT3P_VERSION {P.VERSION}u", header)
+    assert re.search(rf"#define IT3P_REVISION {P.REVISION}u", header)
     assert (P.MAX_PAYLOAD, P.MAX_DECODED, P.MAX_ENCODED) == (200, 206, 208)
 
 
@@ -196,10 +199,10 @@ def test_payload_helpers():
     assert P.unpack_start(P.pack_start(P.Mode.STANDALONE, 0)) == (2, 0)
     with pytest.raises(ValueError):
         P.pack_start(3, 0)
-    u, d = P.unpack_ctrl(P.pack_ctrl([-5, 7, 1 << 30], P.Diagnostics(1, 2, 0x9, 4), P.Numeric.FIXED), 3,
+    u, d = P.unpack_ctrl(P.pack_ctrl([-5, 7, 1 << 30], P.Diagnostics(1, 2, 0x11, 4), P.Numeric.FIXED), 3,
                          P.Numeric.FIXED)
-    assert u == [-5, 7, 1 << 30] and d == P.Diagnostics(1, 2, 0x9, 4)
-    assert P.Fault(d.faults) == P.Fault.DEADLINE_MISS | P.Fault.PARAM_IMPORT_FAILED
+    assert u == [-5, 7, 1 << 30] and d == P.Diagnostics(1, 2, 0x11, 4)
+    assert P.Fault(d.faults) == P.Fault.DEADLINE_MISS | P.Fault.STALE_MEAS
     u, d = P.unpack_ctrl(P.pack_ctrl([0.5, -2.0], P.Diagnostics(0, 0, 0, 0), P.Numeric.FLOAT), 2, P.Numeric.FLOAT)
     assert u == [0.5, -2.0]
     with pytest.raises(ValueError, match="CTRL payload is 20 bytes, expected 16"):
@@ -214,6 +217,9 @@ def test_payload_helpers():
     with pytest.raises(ValueError, match="199 bytes"):
         P.pack_param_write(0, bytes(199))
     assert P.unpack_ack(P.pack_ack(P.PARAM_COMMIT, P.AckStatus.IMPORT_FAILED)) == P.Ack(0x07, 3)
+    assert P.ack_reason(P.AckStatus.OUT_OF_RANGE) == "out of range" and P.ack_reason(200) == "status 200"
+    for n in (0, 16, 200):                                   # the wire size the link budget uses
+        assert P.wire_bytes(n) == len(P.encode(P.Frame(P.MEAS, 0x0101, bytes(range(1, n + 1)))))
     info = P.Info(1, 1, 4, 0, 40, 16, 1234, 500, "arm_" + "x" * 28)
     assert P.unpack_info(P.pack_info(info)) == info
     with pytest.raises(ValueError):

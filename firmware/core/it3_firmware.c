@@ -6,10 +6,11 @@
  * one of three modes:
  *   lockstep   (START mode 0)  one IT3_STEP per MEAS, answered by CTRL;
  *   realtime   (START mode 1)  one IT3_STEP per board period (IT3_TS_US) on the
- *                              latest MEAS, CTRL (board seq) every period; after
- *                              timeout_periods ticks without a new MEAS, and
- *                              before the first, the safe output with
- *                              WATCHDOG_SAFE_OUTPUT;
+ *                              latest fresh MEAS (its seq within timeout_periods
+ *                              of the period clock; stale ones are dropped), CTRL
+ *                              (board seq) every period; after timeout_periods
+ *                              ticks without a fresh MEAS, and before the first,
+ *                              the safe output with WATCHDOG_SAFE_OUTPUT;
  *   standalone (START mode 2)  one IT3_STEP per period on hal_read_inputs(),
  *                              result to hal_write_outputs(); no CTRL.
  * A BENCH=1 build (IT3_BENCH) instead times IT3_STEP on the table of
@@ -17,7 +18,9 @@
  *
  * Static allocation only: one receiver, one frame reused for every frame
  * received and sent, replies encoded straight to the UART (it3p_encode_sink),
- * no TX buffer.  Every length is checked before a payload byte is used.
+ * no TX buffer, and the staging buffer of PARAM_WRITE (none in an
+ * IT3_NO_PARAM_WRITE build).  Every length is checked before a payload byte is
+ * used.
  * docs/firmware.md describes the behaviour in full.
  */
 #include <stdint.h>
@@ -33,6 +36,11 @@
 #endif
 
 #define IT3_MODE_STOPPED 0xFFu
+
+/* Where the parameter update stands: START runs only on APPLIED. */
+#define IT3_PARAMS_APPLIED 0u     /* nothing staged since the last good commit or RESET */
+#define IT3_PARAMS_PENDING 1u     /* PARAM_WRITE bytes staged, not committed */
+#define IT3_PARAMS_REFUSED 2u     /* the last PARAM_COMMIT was refused */
 
 /* ---- compile-time checks of the generated controller against the protocol ---- */
 
@@ -55,6 +63,9 @@ IT3_STATIC_ASSERT(prefix_fits_info, sizeof(IT3_PREFIX_STR) - 1u <= IT3P_INFO_PRE
 static it3p_rx_t g_rx;            /* the one receiver */
 static it3p_frame_t g_frame;      /* the frame just received, then the reply built in place */
 static hal_sched_t g_period;      /* the control period of the realtime and standalone modes */
+#ifndef IT3_NO_PARAM_WRITE
+static uint8_t g_staged[IT3_EXPORT_BYTES];   /* PARAM_WRITE bytes; applied only by a good PARAM_COMMIT */
+#endif
 #endif
 static IT3_STATE_T g_state;       /* controller state */
 static IT3_INPUTS_T g_in;         /* latest inputs (MEAS, hal_read_inputs or bench table) */
@@ -69,8 +80,9 @@ static struct {
     uint16_t board_seq;           /* seq of board-initiated frames (realtime CTRL) */
     uint16_t last_seq;            /* lockstep: seq of the MEAS stepped on last */
     uint16_t last_faults;         /* lockstep: faults of that CTRL (for a retransmission) */
-    uint16_t pending;             /* DEADLINE_MISS / BAD_INPUT_LENGTH until sent in one CTRL */
-    uint16_t latched;             /* PARAM_IMPORT_FAILED until a good commit or RESET */
+    uint16_t pending;             /* DEADLINE_MISS / BAD_INPUT_LENGTH / STALE_MEAS until sent in one CTRL */
+    uint16_t start_seq;           /* realtime: seq of the START; MEAS seq - start_seq = its period */
+    uint8_t params;               /* IT3_PARAMS_*: the parameter update */
     uint8_t mode;                 /* IT3_MODE_STOPPED or the START mode */
     uint8_t have_meas;            /* realtime: a MEAS arrived since START */
     uint8_t fresh;                /* realtime: a MEAS arrived since the last tick */
@@ -130,11 +142,11 @@ static void send_ack(uint8_t acked_type, uint16_t seq, uint8_t status)
     send_frame(IT3P_ACK, seq, IT3P_ACK_BYTES);
 }
 
-/* CTRL with out and faults | pending | latched; the pending faults are then cleared. */
+/* CTRL with out and faults | pending; the pending faults are then cleared. */
 static uint16_t send_ctrl(uint16_t seq, const IT3_OUTPUTS_T *out, uint16_t faults)
 {
     uint8_t *p = &g_frame.payload[IT3_OUTPUT_BYTES];
-    faults = (uint16_t)(faults | g.pending | g.latched);
+    faults = (uint16_t)(faults | g.pending);
     g.pending = 0;
     memcpy(g_frame.payload, out, IT3_OUTPUT_BYTES);
     it3p_put_u32(&p[0], IT3_OVERFLOWS(&g_state));
@@ -162,6 +174,17 @@ static void stop_running(void)
 
 /* ---- commands ------------------------------------------------------------------ */
 
+/* Realtime: is the MEAS with this seq fresh?  It is the host's measurement for period
+   seq - start_seq of the period clock and is used at the next tick (periods + 1); fresh when
+   that is less than timeout periods either way (the u16 difference read as signed, so the
+   wrap-around of both counters is harmless).  No watchdog (timeout 0): every MEAS is fresh. */
+static int meas_is_fresh(uint16_t seq)
+{
+    const uint16_t diff = (uint16_t)(g_period.periods + 1u - (uint16_t)(seq - g.start_seq));
+    const int32_t lateness = diff < 0x8000u ? (int32_t)diff : (int32_t)diff - 0x10000L;
+    return g.timeout == 0u || (lateness < (int32_t)g.timeout && lateness > -(int32_t)g.timeout);
+}
+
 static void handle_meas(uint16_t seq, uint16_t len)
 {
     if (g.mode != IT3P_MODE_LOCKSTEP && g.mode != IT3P_MODE_REALTIME) {
@@ -185,9 +208,10 @@ static void handle_meas(uint16_t seq, uint16_t len)
         }
         memcpy(&g_in, g_frame.payload, IT3_INPUT_BYTES);
         g.last_faults = send_ctrl(seq, &g_out, timed_step());
-        g.last_faults = (uint16_t)(g.last_faults & (uint16_t)~g.latched);
         g.last_seq = seq;
         g.last_valid = 1u;
+    } else if (!meas_is_fresh(seq)) {                         /* realtime, stale: dropped, flagged */
+        g.pending = (uint16_t)(g.pending | IT3P_FAULT_STALE_MEAS);
     } else {                                                  /* realtime: used at the next tick */
         memcpy(&g_in, g_frame.payload, IT3_INPUT_BYTES);
         g.have_meas = 1u;
@@ -211,7 +235,12 @@ static void handle_start(uint16_t seq, uint16_t len)
         send_ack(IT3P_START, seq, IT3P_ACK_BAD_STATE);      /* STOP first */
         return;
     }
+    if (g.params != IT3_PARAMS_APPLIED) {                   /* a good PARAM_COMMIT or RESET first */
+        send_ack(IT3P_START, seq, IT3P_ACK_PARAMS_PENDING);
+        return;
+    }
     g.timeout = it3p_get_u16(&g_frame.payload[1]);
+    g.start_seq = seq;
     g.quiet = 0;
     g.have_meas = 0;
     g.fresh = 0;
@@ -246,9 +275,10 @@ static void handle_param_read(uint16_t seq, uint16_t len)
     send_frame(IT3P_PARAM_DATA, seq, (uint16_t)(2u + n));
 }
 
+#ifndef IT3_NO_PARAM_WRITE
 static void handle_param_write(uint16_t seq, uint16_t len)
 {
-    uint16_t offset, n, i;
+    uint16_t offset, n;
     if (len < 2u) {
         send_ack(IT3P_PARAM_WRITE, seq, IT3P_ACK_BAD_LENGTH);
         return;
@@ -263,36 +293,41 @@ static void handle_param_write(uint16_t seq, uint16_t len)
         send_ack(IT3P_PARAM_WRITE, seq, IT3P_ACK_BAD_OFFSET);
         return;
     }
-    for (i = 0; i < n; i++) {
-        if (IT3_IMPORT_BYTE(&g_state, (uint16_t)(offset + i), g_frame.payload[2u + i]) < 0) {
-            send_ack(IT3P_PARAM_WRITE, seq, IT3P_ACK_BAD_OFFSET);
-            return;
-        }
-    }
+    memcpy(&g_staged[offset], &g_frame.payload[2], n);
+    g.params = IT3_PARAMS_PENDING;
     send_ack(IT3P_PARAM_WRITE, seq, IT3P_ACK_OK);
+}
+
+/* The ACK status of an import's return code: which check refused the image. */
+static uint8_t import_status(int rc)
+{
+    if (rc == 0) return IT3P_ACK_OK;             /* (no switch: avr-gcc would put its table in RAM) */
+    if (rc == -2) return IT3P_ACK_BAD_HEADER;
+    if (rc == -3) return IT3P_ACK_BAD_CRC;
+    if (rc == -4) return IT3P_ACK_OUT_OF_RANGE;
+    return IT3P_ACK_IMPORT_FAILED;               /* -1, the length: not with a full staging buffer */
 }
 
 static void handle_param_commit(uint16_t seq)
 {
+    uint8_t status;
     if (g.mode != IT3_MODE_STOPPED) {
         send_ack(IT3P_PARAM_COMMIT, seq, IT3P_ACK_BAD_STATE);
         return;
     }
-    if (IT3_IMPORT_COMMIT(&g_state) < 0) {      /* the controller re-initialised its state */
-        g.latched = (uint16_t)(g.latched | IT3P_FAULT_PARAM_IMPORT_FAILED);
-        send_ack(IT3P_PARAM_COMMIT, seq, IT3P_ACK_IMPORT_FAILED);
-        return;
-    }
-    g.latched = (uint16_t)(g.latched & (uint16_t)~IT3P_FAULT_PARAM_IMPORT_FAILED);
-    send_ack(IT3P_PARAM_COMMIT, seq, IT3P_ACK_OK);
+    /* the import checks the whole image before it writes a byte: refused, the parameters stay */
+    status = import_status(IT3_IMPORT(&g_state, g_staged, (uint16_t)IT3_EXPORT_BYTES));
+    g.params = status == IT3P_ACK_OK ? IT3_PARAMS_APPLIED : IT3_PARAMS_REFUSED;
+    send_ack(IT3P_PARAM_COMMIT, seq, status);
 }
+#endif
 
 static void handle_reset(uint16_t seq)
 {
     IT3_INIT(&g_state);                         /* running modes go on, from the initial state */
     apply_safe_output();
     it3p_rx_clear_counters(&g_rx);              /* rx_errors counts the session's dropped frames */
-    g.latched = 0;
+    g.params = IT3_PARAMS_APPLIED;              /* a staged or refused update is discarded */
     g.last_valid = 0;
     send_ack(IT3P_RESET, seq, IT3P_ACK_OK);
 }
@@ -301,7 +336,7 @@ static void handle_info(uint16_t seq)
 {
     uint8_t *p = g_frame.payload;
     const uint16_t plen = (uint16_t)(sizeof k_prefix - 1u);
-    p[0] = (uint8_t)IT3P_VERSION;
+    p[0] = (uint8_t)IT3P_REVISION;
     p[1] = IT3_NUMERIC_FLOAT ? (uint8_t)IT3P_NUMERIC_FLOAT : (uint8_t)IT3P_NUMERIC_FIXED;
     p[2] = (uint8_t)IT3_N_CHANNELS;
     p[3] = 0u;
@@ -339,12 +374,14 @@ static void handle_frame(void)
     case IT3P_PARAM_READ:
         handle_param_read(seq, len);
         break;
+#ifndef IT3_NO_PARAM_WRITE                       /* else: not handled, ACK 4 below */
     case IT3P_PARAM_WRITE:
         handle_param_write(seq, len);
         break;
     case IT3P_PARAM_COMMIT:
         handle_param_commit(seq);
         break;
+#endif
     case IT3P_INFO:
         handle_info(seq);
         break;
@@ -442,6 +479,7 @@ int main(void)
     IT3_INIT(&g_state);
     IT3_SAFE_OUTPUT(&g_out);
     g.mode = IT3_MODE_STOPPED;
+    g.params = IT3_PARAMS_APPLIED;
     init_timing();
 #ifdef IT3_BENCH
     bench();

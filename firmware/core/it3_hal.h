@@ -56,16 +56,21 @@ void hal_halt(void);
  * The control period: a deadline on the hal_cycles grid, kept by the core.
  *   hal_sched_start(&s, hal_cycles(), period_cycles);
  *   if (hal_sched_poll(&s, hal_cycles())) ...once per period...
- * Late periods are skipped (not bunched) and set s.missed.  Correct across the
+ * Late periods are skipped (not bunched) and set s.missed; s.periods counts them all
+ * (the period clock that judges the realtime MEAS's freshness).  Correct across the
  * 2^32 wrap as long as period_cycles < 2^31.
  */
-typedef struct { uint32_t next; uint32_t period; uint8_t missed; } hal_sched_t;
+typedef struct {
+    uint32_t next; uint32_t period; uint8_t missed;
+    uint16_t periods;             /* the period clock: grid periods since hal_sched_start, skipped ones too (mod 2^16) */
+} hal_sched_t;
 
 static inline void hal_sched_start(hal_sched_t *s, uint32_t now, uint32_t period)
 {
     s->period = period != 0u ? period : 1u;
     s->next = now + s->period;
     s->missed = 0u;
+    s->periods = 0u;
 }
 
 /* Provided by the core: the period while a periodic mode runs, else a null pointer (a board
@@ -78,9 +83,11 @@ static inline int hal_sched_poll(hal_sched_t *s, uint32_t now)
     if (late >= 0x80000000u) return 0;              /* deadline not reached yet */
     if (late >= s->period) {                        /* more than one period elapsed unserviced */
         s->missed = 1u;
+        s->periods = (uint16_t)(s->periods + (uint16_t)(late / s->period));
         s->next += (late / s->period) * s->period;
     }
     s->next += s->period;
+    s->periods++;
     return 1;
 }
 

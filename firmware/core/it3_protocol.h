@@ -23,7 +23,8 @@
 extern "C" {
 #endif
 
-#define IT3P_VERSION 1u
+#define IT3P_VERSION 1u           /* the frame format (every frame's first byte) */
+#define IT3P_REVISION 2u          /* the messages' meaning (INFO_REPLY.protocol_version), docs/protocol.md */
 #ifndef IT3P_MAX_PAYLOAD          /* a build may lower it to save RAM (it3gen does on the ATmega328P) */
 #define IT3P_MAX_PAYLOAD 200u
 #endif
@@ -49,7 +50,8 @@ enum { IT3P_MEAS = 0x01, IT3P_START = 0x02, IT3P_STOP = 0x03, IT3P_RESET = 0x04,
 #define IT3P_FAULT_DEADLINE_MISS        0x0001u
 #define IT3P_FAULT_WATCHDOG_SAFE_OUTPUT 0x0002u
 #define IT3P_FAULT_BAD_INPUT_LENGTH     0x0004u
-#define IT3P_FAULT_PARAM_IMPORT_FAILED  0x0008u
+                                  /* 0x0008: revision 1's PARAM_IMPORT_FAILED, no longer sent */
+#define IT3P_FAULT_STALE_MEAS           0x0010u
 /* ACK.status */
 #define IT3P_ACK_OK           0u
 #define IT3P_ACK_BAD_LENGTH   1u
@@ -57,6 +59,10 @@ enum { IT3P_MEAS = 0x01, IT3P_START = 0x02, IT3P_STOP = 0x03, IT3P_RESET = 0x04,
 #define IT3P_ACK_IMPORT_FAILED 3u
 #define IT3P_ACK_UNKNOWN_TYPE 4u
 #define IT3P_ACK_BAD_STATE    5u
+#define IT3P_ACK_BAD_HEADER   6u    /* PARAM_COMMIT: the staged image is not this design's */
+#define IT3P_ACK_BAD_CRC      7u    /* PARAM_COMMIT: its checksum is wrong */
+#define IT3P_ACK_OUT_OF_RANGE 8u    /* PARAM_COMMIT: a parameter is outside its box */
+#define IT3P_ACK_PARAMS_PENDING 9u  /* START: staged bytes not committed, or the last commit refused */
 /* payload sizes */
 #define IT3P_START_BYTES      3u    /* mode u8, timeout_periods u16 */
 #define IT3P_ACK_BYTES        2u    /* acked_type u8, status u8 */

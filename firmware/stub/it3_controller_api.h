@@ -17,8 +17,7 @@
 #define IT3_OVERFLOWS(s)   stub_overflow_count(s)
 #define IT3_EXPORT_BYTES   STUB_EXPORT_BYTES
 #define IT3_EXPORT_BYTE(s, k)      stub_export_byte(s, k)
-#define IT3_IMPORT_BYTE(s, k, v)   stub_import_byte(s, k, v)
-#define IT3_IMPORT_COMMIT(s)       stub_import_commit(s)
+#define IT3_IMPORT(s, buf, len)    stub_import(s, buf, len)   /* whole image; < 0 refused, state kept */
 #define IT3_INPUT_BYTES    STUB_INPUT_BYTES
 #define IT3_OUTPUT_BYTES   STUB_OUTPUT_BYTES
 #define IT3_N_CHANNELS     STUB_N_CHANNELS

@@ -17,9 +17,6 @@ void stub_init(stub_state_t *s)
     for (i = 0; i < STUB_N_THETA; i++) s->theta[i] = 0;
     s->steps = 0;
     s->overflows = 0;
-    for (i = 0; i < sizeof s->import_hdr; i++) s->import_hdr[i] = 0;
-    for (i = 0; i < sizeof s->import_crc; i++) s->import_crc[i] = 0;
-    for (i = 0; i < sizeof s->import_seen; i++) s->import_seen[i] = 0;
 }
 
 void stub_safe_output(stub_outputs_t *out)
@@ -82,43 +79,26 @@ uint8_t stub_export_byte(const stub_state_t *s, uint16_t k)
     return (uint8_t)(crc >> 8);
 }
 
-int stub_import_byte(stub_state_t *s, uint16_t k, uint8_t v)
+static int32_t get_i32(const uint8_t *p)
 {
-    if (k >= STUB_EXPORT_BYTES) return -1;
-    if (k < STUB_EXPORT_HEADER) {
-        s->import_hdr[k] = v;
-    } else if (k < THETA_END) {
-        uint16_t b = (uint16_t)(k - STUB_EXPORT_HEADER);
-        uint8_t sh = (uint8_t)(8u * (b & 3u));
-        uint32_t w = (uint32_t)s->theta[b >> 2];
-        w = (w & ~((uint32_t)0xFFu << sh)) | ((uint32_t)v << sh);
-        s->theta[b >> 2] = (int32_t)w;   /* two's complement targets only (all supported ones) */
-    } else {
-        s->import_crc[k - THETA_END] = v;
-    }
-    s->import_seen[k >> 3] = (uint8_t)(s->import_seen[k >> 3] | (1u << (k & 7u)));
-    return 0;
+    return (int32_t)((uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24));
 }
 
-int stub_import_commit(stub_state_t *s)
+int stub_import(stub_state_t *s, const uint8_t *buf, uint16_t len)
 {
-    uint8_t ok = 1;
-    uint16_t k;
-    for (k = 0; k < STUB_EXPORT_BYTES; k++)
-        if (!(s->import_seen[k >> 3] & (1u << (k & 7u)))) ok = 0;          /* length */
-    if (ok) {
-        uint16_t crc = (uint16_t)(s->import_crc[0] | ((uint16_t)s->import_crc[1] << 8));
-        uint8_t i;
-        if (s->import_hdr[0] != (uint8_t)(STUB_MAGIC & 0xFFu) || s->import_hdr[1] != (uint8_t)(STUB_MAGIC >> 8) ||
-            s->import_hdr[2] != STUB_IMAGE_VERSION || s->import_hdr[3] != STUB_N_THETA) ok = 0;
-        if (ok && image_crc(s->import_hdr, s) != crc) ok = 0;
-        for (i = 0; ok && i < STUB_N_THETA; i++)                                /* ranges */
-            if (s->theta[i] > STUB_THETA_MAX_Q16 || s->theta[i] < -STUB_THETA_MAX_Q16) ok = 0;
+    uint8_t hdr[STUB_EXPORT_HEADER];
+    uint16_t crc;
+    uint8_t i;
+    if (len != STUB_EXPORT_BYTES) return -1;
+    export_header(hdr);
+    for (i = 0; i < STUB_EXPORT_HEADER; i++)
+        if (buf[i] != hdr[i]) return -2;
+    crc = (uint16_t)(buf[THETA_END] | ((uint16_t)buf[THETA_END + 1u] << 8));
+    if (it3p_crc16(buf, THETA_END) != crc) return -3;
+    for (i = 0; i < STUB_N_THETA; i++) {
+        int32_t t = get_i32(&buf[STUB_EXPORT_HEADER + 4u * i]);   /* two's complement targets only */
+        if (t > STUB_THETA_MAX_Q16 || t < -STUB_THETA_MAX_Q16) return -4;
     }
-    if (!ok) {
-        stub_init(s);
-        return -1;
-    }
-    for (k = 0; k < sizeof s->import_seen; k++) s->import_seen[k] = 0;
+    for (i = 0; i < STUB_N_THETA; i++) s->theta[i] = get_i32(&buf[STUB_EXPORT_HEADER + 4u * i]);
     return 0;
 }

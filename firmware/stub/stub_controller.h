@@ -10,9 +10,9 @@
  *   Export image (STUB_EXPORT_BYTES = 70, little-endian):
  *     magic u16 (0x3349) | version u8 (1) | count u8 (16) | theta 16 x i32 | crc u16
  *     crc = it3p_crc16 (CRC-16/CCITT-FALSE) over bytes 0..67.
- *   Import: bytes are written straight into the state; commit checks that every
- *   byte was written since the last commit, magic, version, count, CRC and
- *   |theta| <= THETA_MAX; on failure the state is re-initialised.
+ *   Import (of a whole image, as the generated <prefix>_import): checks length
+ *   (-1), magic, version and count (-2), CRC (-3) and |theta| <= THETA_MAX (-4)
+ *   before it writes anything; refused, the state is left as it was.
  *
  * C99, <stdint.h> only, no heap.
  */
@@ -43,9 +43,6 @@ typedef struct {
     int32_t theta[STUB_N_THETA];
     uint32_t steps;
     uint32_t overflows;
-    uint8_t import_hdr[STUB_EXPORT_HEADER];
-    uint8_t import_crc[2];
-    uint8_t import_seen[(STUB_EXPORT_BYTES + 7u) / 8u];   /* bitmap of bytes written since commit */
 } stub_state_t;
 
 void stub_init(stub_state_t *s);
@@ -53,7 +50,6 @@ void stub_step(stub_state_t *s, const stub_inputs_t *in, stub_outputs_t *out);
 void stub_safe_output(stub_outputs_t *out);
 uint32_t stub_overflow_count(const stub_state_t *s);
 uint8_t stub_export_byte(const stub_state_t *s, uint16_t k);
-int stub_import_byte(stub_state_t *s, uint16_t k, uint8_t v);
-int stub_import_commit(stub_state_t *s);
+int stub_import(stub_state_t *s, const uint8_t *buf, uint16_t len);
 
 #endif /* STUB_CONTROLLER_H */
