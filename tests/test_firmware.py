@@ -584,7 +584,8 @@ def test_realtime_stale_measurements_are_dropped(link):
     # a queue's worth of old frames (and one from too far ahead): none of them brings the control back
     for age in range(timeout + 2, timeout + 12):
         _rt_meas(link, meas(5 * Q), 1 - age)
-    _rt_meas(link, meas(5 * Q), timeout + 5)
+    _rt_meas(link, meas(5 * Q), 1000)                      # far ahead: skipped periods (QEMU uno) move the
+                                                           # board's clock ahead of the CTRLs counted here
     flagged = 0
     for _ in range(3 * timeout):
         u, d = _rt_ctrl(link, "(CTRL after stale MEAS)")
