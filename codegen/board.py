@@ -42,12 +42,10 @@ class BoardController:
         self.watchdog_safe_outputs = 0       # realtime: safe outputs after the board had stepped
         self._stepped = False                # realtime: a control the board stepped for has come
         self._tick = 0                       # realtime: the board period of the last control seen
-        self._tick_seq: int | None = None    # and its board seq
 
-    def _seen(self, board_seq: int) -> None:
-        """A control with this board seq came: one board period per board seq (the first is period 1)."""
-        self._tick += 1 if self._tick_seq is None else (board_seq - self._tick_seq) & 0xFFFF
-        self._tick_seq = board_seq
+    def _seen(self, ctrl_seq: int) -> None:
+        """A realtime control came: its seq is START's plus its board period."""
+        self._tick = (ctrl_seq - self.board.start_seq) & 0xFFFF
 
     def _states(self, u) -> list[ExternalChannelState]:
         return [ExternalChannelState(np.full(ch["n"], np.nan), float(u[c])) for c, ch in enumerate(self.channels)]

@@ -499,9 +499,10 @@ def test_corrupted_image_is_refused_and_the_parameters_stay(link, corruption):
 def _rt_ctrl(link: Link, what: str = "(realtime CTRL)"):
     f = link.recv(P.CTRL, what=what)
     u, d = P.unpack_ctrl(f.payload, 1, P.Numeric.FIXED)
+    period = (f.seq - link.start_seq) & 0xFFFF                # a realtime CTRL's seq: START's + its period
     if link.last_board_seq is not None:
-        assert f.seq == (link.last_board_seq + 1) & 0xFFFF, "realtime CTRL: board seq not consecutive"
-    link.rt_tick += 1
+        assert 0 < (f.seq - link.last_board_seq) & 0xFFFF < 0x8000, "realtime CTRL: period not increasing"
+    link.rt_tick = period
     link.last_board_seq = f.seq
     return u[0], d
 
@@ -582,10 +583,9 @@ def test_realtime_stale_measurements_are_dropped(link):
         pass
     _rt_catch_up(link)
     # a queue's worth of old frames (and one from too far ahead): none of them brings the control back
-    for age in range(timeout + 2, timeout + 12):
+    _rt_meas(link, meas(5 * Q), 1000)                      # first: on QEMU uno's slow link (~2 KB/s) the
+    for age in range(timeout + 2, timeout + 12):          # frames behind it arrive ~100 periods later
         _rt_meas(link, meas(5 * Q), 1 - age)
-    _rt_meas(link, meas(5 * Q), 1000)                      # far ahead: skipped periods (QEMU uno) move the
-                                                           # board's clock ahead of the CTRLs counted here
     flagged = 0
     for _ in range(3 * timeout):
         u, d = _rt_ctrl(link, "(CTRL after stale MEAS)")

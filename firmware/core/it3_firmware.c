@@ -8,9 +8,10 @@
  *   realtime   (START mode 1)  one IT3_STEP per board period (IT3_TS_US) on the
  *                              latest fresh MEAS (its seq within timeout_periods
  *                              of the period clock; stale ones are dropped), CTRL
- *                              (board seq) every period; after timeout_periods
+ *                              every period; after timeout_periods
  *                              ticks without a fresh MEAS, and before the first,
- *                              the safe output with WATCHDOG_SAFE_OUTPUT;
+ *                              the safe output with WATCHDOG_SAFE_OUTPUT; the
+ *                              CTRL of period p carries seq START.seq + p;
  *   standalone (START mode 2)  one IT3_STEP per period on hal_read_inputs(),
  *                              result to hal_write_outputs(); no CTRL.
  * A BENCH=1 build (IT3_BENCH) instead times IT3_STEP on the table of
@@ -77,7 +78,6 @@ static struct {
     uint32_t overhead;            /* cost of a back-to-back hal_cycles() pair */
     uint16_t timeout;             /* realtime watchdog, periods; 0 = off */
     uint16_t quiet;               /* realtime: consecutive ticks without a new MEAS (saturating) */
-    uint16_t board_seq;           /* seq of board-initiated frames (realtime CTRL) */
     uint16_t last_seq;            /* lockstep: seq of the MEAS stepped on last */
     uint16_t last_faults;         /* lockstep: faults of that CTRL (for a retransmission) */
     uint16_t pending;             /* DEADLINE_MISS / BAD_INPUT_LENGTH / STALE_MEAS until sent in one CTRL */
@@ -416,8 +416,7 @@ static void period_tick(void)
     } else {
         faults = timed_step();
     }
-    send_ctrl(g.board_seq, &g_out, faults);
-    g.board_seq++;
+    send_ctrl((uint16_t)(g.start_seq + g_period.periods), &g_out, faults);   /* seq: its period */
 }
 
 const hal_sched_t *it3_period(void)
