@@ -116,7 +116,6 @@ def layout(plan: Plan, image: ImageLayout, state_fields: list[dict]) -> dict:
     """What a host harness needs to talk to the generated code (layout.json)."""
     fields = [{"name": "overflow_count", "ctype": "uint32_t", "count": 1}]
     fields += [{"name": f["name"], "ctype": f["ctype"], "count": f["count"]} for f in state_fields]
-    fields.append({"name": "import_staging", "ctype": "uint8_t", "count": image.header_bytes + 2})
     channels = [{
         "name": ch.name, "n": ch.n, "ref_offset": ch.ref_offset,
         "y_frac": ch.signals["y"].frac, "ref_frac": [ch.signals[f"r{j}"].frac for j in range(ch.n + 1)],

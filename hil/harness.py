@@ -99,21 +99,27 @@ class Board:
                     return frame
             if time.perf_counter() > deadline:
                 return None
-            try:
-                data = self.port.read(max(1, self.port.in_waiting or 1))
-            except (serial.SerialException, OSError) as err:
-                raise BoardError(f"read from {self.url} failed: {err}") from None
-            if data:
-                self._log("<", data)
-                for frame in self.decoder.feed(data):
-                    self.stats.frames_received += 1
-                    if frame.type != proto.LOG:
-                        self.pending.append(frame)
-                self.pending = self.pending[-64:]
+            self._read(wait=True)
+
+    def _read(self, wait: bool) -> None:
+        """Decode what the port holds into ``pending``; ``wait``: at least one byte or the port's read timeout."""
+        try:
+            waiting = self.port.in_waiting
+            data = self.port.read(max(1, waiting)) if wait or waiting else b""
+        except (serial.SerialException, OSError) as err:
+            raise BoardError(f"read from {self.url} failed: {err}") from None
+        if data:
+            self._log("<", data)
+            for frame in self.decoder.feed(data):
+                self.stats.frames_received += 1
+                if frame.type != proto.LOG:
+                    self.pending.append(frame)
+            self.pending = self.pending[-64:]
 
     def drain(self) -> list[proto.Frame]:
-        """Read what has arrived and drop the pending frames (stale controls in realtime mode); returns them."""
-        self.receive((), None, 0.0)
+        """Read what has arrived, without waiting, and drop the pending frames (stale controls in realtime
+        mode); returns them."""
+        self._read(wait=False)
         dropped, self.pending = self.pending, []
         return dropped
 

@@ -243,28 +243,6 @@ def test_export_import_round_trip_and_corruption(minimal_c):
     assert clib.export(other) == before
 
 
-def test_streaming_import_commit(minimal_c):
-    cfg, plan, clib, _ = minimal_c
-    trained = clib.new_state()
-    _run_steps(clib, trained)
-    image = clib.export(trained)
-    imp_byte = clib.fn("import_byte")
-    imp_byte.argtypes = [ctypes.POINTER(clib.State), ctypes.c_uint16, ctypes.c_uint8]
-    commit = clib.fn("import_commit")
-    commit.argtypes = [ctypes.POINTER(clib.State)]
-    target = clib.new_state()
-    for k, b in enumerate(image):
-        assert imp_byte(ctypes.byref(target), k, b) == 0
-    assert imp_byte(ctypes.byref(target), len(image), 0) < 0
-    assert commit(ctypes.byref(target)) == 0
-    assert clib.export(target) == image
-    target = clib.new_state()
-    for k, b in enumerate(image):
-        imp_byte(ctypes.byref(target), k, b ^ (0x01 if k == 30 else 0))
-    assert commit(ctypes.byref(target)) == -3
-    assert clib.export(target) == clib.export(clib.new_state())   # refused: back to the initial state
-
-
 def test_design_that_cannot_fit_32_bits_is_refused(write_config, tmp_path):
     path = write_config(replace={"u_limit = 50.0": "u_limit = 1.0e12"})
     proc = run_cli("generate", str(path), "--out", str(tmp_path / "gen"), "--quiet")
