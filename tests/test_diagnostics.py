@@ -229,8 +229,9 @@ def test_growth_within_the_transient_is_not_judged(write_config):
 
 def _hil_run(result):
     m = metrics(result)
-    summary = {"target": "host", "mode": "lockstep", "frames": result.steps, "crc_errors": 0, "timeouts": 0,
-               "max_latency_ms": 0.1, "closed_loop_rms_rel_diff": 0.0, "metrics": m}
+    summary = {"target": "host", "mode": "lockstep", "frames": result.steps, "crc_errors": 0, "framing_errors": 0,
+               "timeouts": 0, "max_latency_ms": 0.1, "closed_loop_rms_rel_diff": 0.0, "deadline_misses": 0,
+               "watchdog_safe_outputs": 0, "stale_meas": 0, "stale_frames": 0, "board_rx_errors": 0, "metrics": m}
     return pipeline.HilRun(result, summary, result)
 
 
