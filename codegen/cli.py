@@ -387,7 +387,8 @@ def cmd_bench(args) -> int:
 
     def progress(name: str, entry: dict) -> None:
         if not args.quiet:
-            print(f"bench {name}: {entry.get('cycles_per_step_median', entry.get('reason', entry.get('error')))}",
+            print(f"bench {name}: " + (f"max {entry['cycles_per_step_max']}" if 'cycles_per_step_max' in entry
+                                        else entry.get('reason', entry.get('error'))),
                   file=sys.stderr)
 
     summary = pipeline.bench(config, out, args.target, _codegen_options(args), on_variant=progress)
@@ -397,23 +398,38 @@ def cmd_bench(args) -> int:
     if summary["fits"]:
         print(f"firmware image (fixed, sparse): flash {summary['flash_bytes']} bytes, static RAM "
               f"{summary['ram_bytes']} bytes + {summary['stack_bytes']} stack")
-    print("| variant (bench image) | median | max | flash bytes | static RAM bytes |")
-    print("|---|---|---|---|---|")
+    print("| variant (bench image) | median | max | random max | flash bytes | static RAM bytes |")
+    print("|---|---|---|---|---|---|")
     for name, e in summary["variants"].items():
         if e["fits"]:
-            print(f"| {name} | {e['cycles_per_step_median']} | {e['cycles_per_step_max']} | {e['flash_bytes']} "
-                  f"| {e['ram_bytes']} |")
+            print(f"| {name} | {e['cycles_per_step_median']} | {e['cycles_per_step_max']} | {e.get('random_max', '')} "
+                  f"| {e['flash_bytes']} | {e['ram_bytes']} |")
         elif "reason" in e:
-            print(f"| {name} | does not fit: {e['reason']} | | | |")
+            print(f"| {name} | does not fit: {e['reason']} | | | | |")
         else:
-            print(f"| {name} | failed: {e['error']} | | | |")
-    median, load = summary["cycles_per_step_median"], summary["period_load"]
-    if median:
+            print(f"| {name} | failed: {e['error']} | | | | |")
+    irq = summary["interrupts"]
+    if irq:
+        print(f"interrupts in one period, at most: {irq['uart_rx_per_period']} UART receive x "
+              f"{irq['uart_rx_cycles']} cycles (one MEAS frame) + {irq['counter_wrap_per_period']} counter wrap x "
+              f"{irq['counter_wrap_cycles']} = {irq['cycles_per_period']} cycles (estimated from the disassembly)")
+    if summary.get("cycles_model_max"):
+        print(f"Cortex-M3 (fixed sparse, traced): exact instructions median {summary['instructions_median']}, max "
+              f"{summary['instructions_max']}, random max {summary['random_instructions_max']}; cycles (model: TRM "
+              f"timings, 2 flash wait states at 72 MHz) median {summary['cycles_model_median']}, max "
+              f"{summary['cycles_model_max']}, random max {summary['random_cycles_model_max']}")
+    worst, load = summary["step_worst"], summary["period_load"]
+    if worst:
         note = " (instructions against cycles: a lower bound)" if args.target == "stm32f1" else ""
-        print(f"the fixed sparse step takes {100.0 * load:.1f}% of a period{note}"
+        print(f"the fixed sparse step's worst case ({worst}, the max over both tables) and the interrupts take "
+              f"{100.0 * load:.1f}% of a period{note}"
               + ("" if load <= 1.0 else
                  f"; it does not fit ts = {config.ts:g} s: the shortest period is "
-                 f"{1e3 * median / summary['clock_hz']:.2f} ms"))
+                 f"{1e3 * load * config.ts:.2f} ms"))
+    if summary.get("period_load_model"):
+        model = summary["period_load_model"]
+        print(f"with the cycle model: {100.0 * model:.1f}% of a period (model)"
+              + ("" if model <= 1.0 else f"; it does not fit ts = {config.ts:g} s (model)"))
     print(f"wrote {out}/bench.json")
     failed = [name for name, e in summary["variants"].items() if "error" in e]
     if failed:

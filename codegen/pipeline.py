@@ -359,17 +359,19 @@ def verify(config: Config, out: Path, options: CodegenOptions = CodegenOptions()
 
 
 def build(config: Config, out: Path, target: str, options: CodegenOptions = CodegenOptions(),
-          bench: bool = False, recorded: list | None = None) -> dict:
+          bench: bool = False, recorded: list | None = None, drawn: list | None = None) -> dict:
     """Generate and build a firmware image into ``out/gen`` and ``out/build``; build.json says what was built.
 
     A bench image replays measurements: ``recorded`` (per step ``(y, refs)``), else
-    :func:`bench_measurements`. An AVR image whose fast
+    :func:`bench_measurements`, then ``drawn`` (:func:`codegen.firmware.random_measurements`) if given.
+    An AVR image whose fast
     form overflows the flash is rebuilt with the products not inlined
     (``<P>_SMALL_CODE``), and one that then overflows the RAM without the
     PARAM_WRITE staging buffer (``IT3_NO_PARAM_WRITE``: the board takes no
     parameter image). Raises DoesNotFit when the image exceeds the target.
     """
-    from .firmware import TARGETS, bench_inputs, check_fit, glue_files, make, sizes, stack_reserve, step_stack
+    from .firmware import (TARGETS, bench_inputs, check_fit, glue_files, input_values, make, sizes, stack_reserve,
+                           step_stack)
     out = Path(out)
     if target not in TARGETS:
         raise ConfigError("--target", f"must be one of {', '.join(TARGETS)}, got {target!r}")
@@ -377,7 +379,9 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     if bench and recorded is None:
         recorded = bench_measurements(config, options)
     generated = generate(config, out / "gen", options,
-                         extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay) if bench else None))
+                         extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay)
+                                                            + [input_values(lay, *m) for m in drawn or ()]
+                                                            if bench else None))
     layout = generated.layout
 
     def build_with(defines: tuple[str, ...]) -> tuple[Path, dict]:
@@ -550,26 +554,39 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
           on_variant: Callable[[str, dict], None] | None = None) -> dict:
     """Cost of one step on the emulated MCU, fixed beside float and sparse beside dense; bench.json in ``out``.
 
-    Each variant's BENCH image replays the same measurements (:func:`bench_measurements`);
-    ``on_variant(name, entry)`` is called as each finishes.
-    The product (the fixed-point sparse protocol image) gives flash, RAM and stack.
+    Each variant's BENCH image replays the same measurements (:func:`bench_measurements`), then
+    the same inputs drawn over the plan's ranges (:func:`codegen.firmware.random_measurements`,
+    their own median and max: ``random_*``); ``on_variant(name, entry)`` is called as each finishes.
+    The product (the fixed-point sparse protocol image) gives flash, RAM and stack; the period load
+    is its worst step (the max over both tables) plus what the interrupts take in a period
+    (:func:`hil.cost.interrupt_load`). On the stm32f1 the product's bench image is also traced
+    (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step.
     """
     from hil.bench import UNITS, run_bench_image, summarize
+    from hil.cost import interrupt_load, isr_cycles, trace_m3_steps
     from hil.emulators import EmulatorError
 
-    from .firmware import TARGETS
+    from .firmware import BENCH_STEPS, TARGETS, random_measurements
     if target not in UNITS:
         raise ConfigError("--target", f"must be one of {', '.join(UNITS)}, got {target!r}")
     out = Path(out)
     recorded = bench_measurements(config, options)
-    results = {}
+    n_recorded = min(BENCH_STEPS, len(recorded))
+    drawn = random_measurements(fixed_plan(config, options))
+    results, traced = {}, None
     for name, (numeric, fls_eval) in BENCH_VARIANTS.items():
         entry = {"numeric": numeric, "fls_eval": fls_eval}
         try:
             image = build(config, out / name, target, dataclasses.replace(options, numeric=numeric, fls_eval=fls_eval),
-                          bench=True, recorded=recorded)
-            entry.update(summarize(run_bench_image(Path(image["elf"]), target)))
+                          bench=True, recorded=recorded, drawn=drawn)
+            entry.update(summarize(run_bench_image(Path(image["elf"]), target), n_recorded))
             entry.update(flash_bytes=image["flash_bytes"], ram_bytes=image["ram_bytes"], fits=True)
+            if name == "fixed_sparse":
+                traced = image
+                if target == "stm32f1":
+                    exact, model = trace_m3_steps(Path(image["elf"]), f"{image['prefix']}_step")
+                    entry.update(summarize(exact, n_recorded, "instructions"))
+                    entry.update(summarize(model, n_recorded, "cycles_model"))
         except DoesNotFit as err:            # say so, measure the rest
             entry.update(fits=False, reason=err.message)
         except (RunFailed, EmulatorError) as err:
@@ -584,20 +601,59 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
                     image_stack_bytes=product["stack_reserve"])
     except (DoesNotFit, RunFailed) as err:
         main.update(fits=False, reason=getattr(err, "message", str(err)))
+        product = None
     clock_hz = TARGETS[target].clock_hz
     ts_cycles = clock_hz * config.ts
+    interrupts = None
+    if product is not None:
+        meas_bytes = meas_wire_bytes(4 * (len(product["layout"]["channels"]) + product["layout"]["n_ref"]))
+        interrupts = interrupt_load(isr_cycles(Path(product["elf"]), target), target, ts_cycles, meas_bytes)
     summary = {"target": target, "unit": UNITS[target], "ts": config.ts, "clock_hz": clock_hz,
-               "cycles_per_step_median": main.get("cycles_per_step_median"),
-               "cycles_per_step_max": main.get("cycles_per_step_max"),
                "ram_bytes": main.get("image_ram_bytes"), "flash_bytes": main.get("image_flash_bytes"),
-               "stack_bytes": main.get("image_stack_bytes"),
-               "fits": main["fits"], "period_budget": ts_cycles,
-               "period_load": (main["cycles_per_step_median"] / ts_cycles
-                               if main.get("cycles_per_step_median") else None),
-               "variants": results}
+               "stack_bytes": main.get("image_stack_bytes"), "fits": main["fits"],
+               **load_summary(main, interrupts, ts_cycles), "variants": results}
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "bench.json", summary)
     return summary
+
+
+_MODEL_KEYS = ("instructions_median", "instructions_max", "random_instructions_max", "cycles_model_median",
+               "cycles_model_max", "random_cycles_model_max")
+
+
+def load_summary(main: dict, interrupts: dict | None, period_cycles: float) -> dict:
+    """The product's figures in bench.json and its period load: the worst step (the max over the recorded and
+    the drawn inputs) plus the interrupts of one period (``interrupts["cycles_per_period"]``), over the period
+    in CPU cycles; with the traced cycle model too when ``main`` has one (``period_load_model``)."""
+    irq = interrupts["cycles_per_period"] if interrupts else 0
+
+    def load(*keys):
+        worst = max((main.get(k) or 0 for k in keys), default=0)
+        return (worst or None), ((worst + irq) / period_cycles if worst else None)
+
+    worst, share = load("cycles_per_step_max", "random_max")
+    out = {**{k: main.get(k) for k in ("cycles_per_step_median", "cycles_per_step_max", "random_median",
+                                       "random_max")},
+           "period_budget": period_cycles, "step_worst": worst, "interrupts": interrupts, "period_load": share}
+    if main.get("cycles_model_max"):
+        out.update({k: main.get(k) for k in _MODEL_KEYS})
+        out["cycles_model_note"] = ("model: Cortex-M3 TRM timings of the traced instructions, 2 flash wait "
+                                    "states at 72 MHz (docs/firmware.md)")
+        out["cycles_model_worst"], out["period_load_model"] = load("cycles_model_max", "random_cycles_model_max")
+    return out
+
+
+def meas_wire_bytes(input_bytes: int) -> int:
+    """Bytes of one MEAS frame on the wire: COBS(header 4 + inputs + CRC 2) and its 0x00 delimiter."""
+    raw = 4 + input_bytes + 2
+    return raw + 1 + raw // 254 + 1
+
+
+def fixed_plan(config: Config, options: CodegenOptions) -> Plan:
+    """The fixed-point plan of the design (the ranges the bench's drawn inputs come from)."""
+    controller = Controller(config, design(config))
+    ranges = signal_ranges(config, controller, options.profile_from, options.progress)
+    return build_plan(controller, ranges, options.prefix, "fixed", options.headroom, options.fls_eval)
 
 
 # ---------------------------------------------------------------- sweeps

@@ -3,8 +3,11 @@
 The BENCH firmware image runs the generated step on recorded measurements
 and prints the counter difference around every call: CPU cycles in simavr
 (cycle-accurate ATmega328P), instructions in QEMU with ``-icount shift=0``
-(Cortex-M3; QEMU does not model cycles). Variants: fixed point with the
-sparse FLS (the product), single-precision float, and the dense FLS.
+(Cortex-M3; QEMU does not model cycles; :mod:`hil.cost` traces the exact
+count and models the cycles). Variants: fixed point with the sparse FLS (the
+product), single-precision float, and the dense FLS. The table holds the
+recorded measurements, then inputs drawn over the plan's ranges
+(:func:`summarize` reports them apart).
 """
 
 from __future__ import annotations
@@ -34,6 +37,17 @@ def run_bench_image(elf: Path, target: str, timeout_s: float = 300.0) -> list[in
     return counts
 
 
-def summarize(counts: list[int]) -> dict:
-    return {"cycles_per_step_median": int(statistics.median(counts)), "cycles_per_step_max": max(counts),
-            "cycles_per_step_min": min(counts), "steps": len(counts)}
+def summarize(counts: list[int], n_recorded: int | None = None, name: str = "cycles_per_step") -> dict:
+    """Median, max and min of the first ``n_recorded`` steps (the recorded measurements), then the median and
+    max of the rest (the inputs drawn over the plan's ranges: ``random_*``). ``name``: the keys' stem."""
+    n = len(counts) if n_recorded is None else n_recorded
+    rec, drawn = counts[:n], counts[n:]
+    out = {f"{name}_median": int(statistics.median(rec)), f"{name}_max": max(rec), f"{name}_min": min(rec)}
+    if name == "cycles_per_step":
+        out["steps"] = len(rec)
+    if drawn:
+        stem = "random" if name == "cycles_per_step" else f"random_{name}"
+        out.update({f"{stem}_median": int(statistics.median(drawn)), f"{stem}_max": max(drawn)})
+        if name == "cycles_per_step":
+            out["random_steps"] = len(drawn)
+    return out

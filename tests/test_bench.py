@@ -1,9 +1,13 @@
 """Step cost on the emulated MCUs (it3gen bench), Example 2."""
 
 import json
+from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
+from codegen import pipeline
+from codegen.firmware import random_measurements
 from conftest import EXAMPLES, run_cli
 
 # The issue's budgets for Example 2's fixed-point sparse step: 7,200 Cortex-M3 instructions
@@ -30,7 +34,15 @@ def test_bench_example2(target, tmp_path):
     assert v["fixed_sparse"]["fits"]
     assert 0 < bench["cycles_per_step_median"] <= bench["cycles_per_step_max"]
     assert bench["cycles_per_step_median"] <= STEP_BUDGET[target]
-    assert bench["period_load"] == pytest.approx(bench["cycles_per_step_median"] / bench["period_budget"])
+    # the load is the worst step (recorded or drawn inputs) plus the interrupts of one period
+    assert bench["random_max"] > 0 and bench["variants"]["fixed_sparse"]["random_steps"] == 200
+    assert bench["step_worst"] == max(bench["cycles_per_step_max"], bench["random_max"])
+    assert bench["interrupts"]["cycles_per_period"] > 0
+    assert bench["period_load"] == pytest.approx((bench["step_worst"] + bench["interrupts"]["cycles_per_period"])
+                                                 / bench["period_budget"])
+    if target == "stm32f1":                    # traced: exact instructions and the cycle model
+        assert bench["cycles_model_max"] >= bench["instructions_max"] > 0
+        assert "model" in bench["cycles_model_note"] and "model" in proc.stdout
     # the sparse FLS evaluates 16 of 81 rules: it must be cheaper than the dense one
     if v["fixed_dense"]["fits"]:
         assert bench["cycles_per_step_median"] < v["fixed_dense"]["cycles_per_step_median"]
@@ -46,3 +58,64 @@ def test_bench_usage_error_is_not_a_variant_that_does_not_fit(tmp_path):
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "reserved" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "bench.json").exists()
+
+
+def test_period_load_is_the_worst_step_plus_the_interrupts():
+    """A canned bench entry: the median never enters the load; the max over both tables and the ISRs do."""
+    main = {"cycles_per_step_median": 1000, "cycles_per_step_max": 1500, "random_median": 1100, "random_max": 1700,
+            "cycles_model_max": 2600, "random_cycles_model_max": 2500, "instructions_max": 1480}
+    interrupts = {"cycles_per_period": 300}
+    s = pipeline.load_summary(main, interrupts, 10_000)
+    assert s["step_worst"] == 1700
+    assert s["period_load"] == pytest.approx((1700 + 300) / 10_000)
+    assert s["cycles_model_worst"] == 2600
+    assert s["period_load_model"] == pytest.approx((2600 + 300) / 10_000)
+    assert pipeline.load_summary({"cycles_per_step_max": 900}, None, 1000)["period_load"] == pytest.approx(0.9)
+    assert "period_load_model" not in pipeline.load_summary(main | {"cycles_model_max": None}, interrupts, 1)
+
+
+def test_meas_frame_on_the_wire():
+    assert pipeline.meas_wire_bytes(16) == 4 + 16 + 2 + 2      # COBS overhead byte and the delimiter
+
+
+def _plan(*channels):
+    return SimpleNamespace(channels=[SimpleNamespace(n=n, signals={"y": SimpleNamespace(range=y),
+                                                                   **{f"r{j}": SimpleNamespace(range=r)
+                                                                      for j, r in enumerate(refs)}})
+                                     for n, y, refs in channels])
+
+
+def test_random_inputs_stay_within_the_plan_ranges_and_are_reproducible():
+    plan = _plan((2, 4.0, [4.0, 1.5, 14.3]), (1, 1.0, [2.0, 0.25]))
+    drawn = random_measurements(plan, 500, seed=3)
+    assert len(drawn) == 500
+    assert drawn == random_measurements(plan, 500, seed=3)
+    assert drawn != random_measurements(plan, 500, seed=4)
+    for y, refs in drawn:
+        for ch, yc, rc in zip(plan.channels, y, refs):
+            assert abs(yc) <= ch.signals["y"].range
+            assert len(rc) == ch.n + 1
+            assert all(abs(v) <= ch.signals[f"r{j}"].range for j, v in enumerate(rc))
+    # uniform over the range: both signs, and near the bounds
+    ys = [y[0] for y, _ in drawn]
+    assert min(ys) < -3.5 and max(ys) > 3.5
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+def test_m3_exact_count_matches_systick_within_its_quantum(tmp_path):
+    """The traced count is exact per step; the SysTick figure is the same within its ~42-instruction quantum
+    (both ends and the subtracted overhead are each read to a tick); the model prices it at >= 1 cycle each."""
+    from hil.bench import run_bench_image
+    from hil.cost import trace_m3_steps
+    config = pipeline.load(EXAMPLES / "flexible_joint.toml")
+    image = pipeline.build(config, tmp_path, "stm32f1", bench=True)
+    elf = Path(image["elf"])
+    exact, model = trace_m3_steps(elf, f"{image['prefix']}_step")
+    systick = run_bench_image(elf, "stm32f1")
+    assert len(exact) == len(systick) == len(model)
+    assert all(isinstance(n, int) and n > 0 for n in exact)
+    quantum = 1000 / 24                        # virtual ns (= instructions) per SysTick tick at QEMU's 24 MHz
+    assert all(abs(s - n) <= 2 * quantum for s, n in zip(systick, exact))
+    assert abs(sum(systick) / len(systick) - sum(exact) / len(exact)) <= quantum
+    assert all(c >= n for c, n in zip(model, exact))
