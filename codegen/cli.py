@@ -391,7 +391,8 @@ def cmd_bench(args) -> int:
                                         else entry.get('reason', entry.get('error'))),
                   file=sys.stderr)
 
-    summary = pipeline.bench(config, out, args.target, _codegen_options(args), on_variant=progress)
+    summary = pipeline.bench(config, out, args.target, _codegen_options(args), on_variant=progress,
+                             stages=args.stages)
     ts_cycles = summary["period_budget"]
     print(f"bench {config.source} on {args.target}: {summary['unit']} per step; one period "
           f"(ts = {config.ts:g} s) is {ts_cycles:.0f} CPU cycles")
@@ -418,6 +419,15 @@ def cmd_bench(args) -> int:
               f"{summary['instructions_max']}, random max {summary['random_instructions_max']}; cycles (model: TRM "
               f"timings, 2 flash wait states at 72 MHz) median {summary['cycles_model_median']}, max "
               f"{summary['cycles_model_max']}, random max {summary['random_cycles_model_max']}")
+    if "stages" in summary:
+        st = summary["stages"]
+        total = sum(r["cycles"] for r in st["stages"])
+        print(f"stages of the fixed sparse step (QEMU trace, mean of the first {st['steps']} recorded steps; "
+              f"cycles: {st['cycles_are']}; total {total}):")
+        print("| stage | instructions | cycles | share |")
+        print("|---|---|---|---|")
+        for r in st["stages"]:
+            print(f"| {r['stage']} | {r['instructions']} | {r['cycles']} | {100.0 * r['share']:.1f}% |")
     worst, load = summary["step_worst"], summary["period_load"]
     if worst:
         note = " (instructions against cycles: a lower bound)" if args.target == "stm32f1" else ""
@@ -612,6 +622,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p"))
     _add_out(p, "output directory (default out/bench)", default="out/bench")
+    p.add_argument("--stages", action="store_true",
+                   help="also trace the fixed sparse step and break it down by stage (the functions kept out of line)")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_bench)
     return parser

@@ -551,7 +551,7 @@ def hil_misses(s: dict) -> str | None:
 
 
 def bench(config: Config, out: Path, target: str, options: CodegenOptions = CodegenOptions(),
-          on_variant: Callable[[str, dict], None] | None = None) -> dict:
+          on_variant: Callable[[str, dict], None] | None = None, stages: bool = False) -> dict:
     """Cost of one step on the emulated MCU, fixed beside float and sparse beside dense; bench.json in ``out``.
 
     Each variant's BENCH image replays the same measurements (:func:`bench_measurements`), then
@@ -560,10 +560,11 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
     The product (the fixed-point sparse protocol image) gives flash, RAM and stack; the period load
     is its worst step (the max over both tables) plus what the interrupts take in a period
     (:func:`hil.cost.interrupt_load`). On the stm32f1 the product's bench image is also traced
-    (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step.
+    (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step. ``stages``: where
+    the product's first :data:`STAGE_STEPS` recorded steps go, by stage (:func:`hil.cost.trace_stages`).
     """
     from hil.bench import UNITS, run_bench_image, summarize
-    from hil.cost import interrupt_load, isr_cycles, trace_m3_steps
+    from hil.cost import interrupt_load, isr_cycles, trace_m3_steps, trace_stages
     from hil.emulators import EmulatorError
 
     from .firmware import BENCH_STEPS, TARGETS, random_measurements
@@ -587,6 +588,8 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
                     exact, model = trace_m3_steps(Path(image["elf"]), f"{image['prefix']}_step")
                     entry.update(summarize(exact, n_recorded, "instructions"))
                     entry.update(summarize(model, n_recorded, "cycles_model"))
+                if stages:
+                    entry["stages"] = trace_stages(Path(image["elf"]), target, image["prefix"], STAGE_STEPS)
         except DoesNotFit as err:            # say so, measure the rest
             entry.update(fits=False, reason=err.message)
         except (RunFailed, EmulatorError) as err:
@@ -612,9 +615,14 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
                "ram_bytes": main.get("image_ram_bytes"), "flash_bytes": main.get("image_flash_bytes"),
                "stack_bytes": main.get("image_stack_bytes"), "fits": main["fits"],
                **load_summary(main, interrupts, ts_cycles), "variants": results}
+    if "stages" in main:
+        summary["stages"] = main["stages"]
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "bench.json", summary)
     return summary
+
+
+STAGE_STEPS = 50                 # recorded steps ``bench --stages`` traces (QEMU, one instruction per block)
 
 
 _MODEL_KEYS = ("instructions_median", "instructions_max", "random_instructions_max", "cycles_model_median",

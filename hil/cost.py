@@ -1,6 +1,6 @@
 """What a step and the interrupts cost in core cycles, from the image's disassembly (``it3gen bench``).
 
-Two things the emulators' counters do not give:
+What the emulators' counters do not give:
 
 * :func:`trace_m3_steps`: QEMU traces the Cortex-M3 bench image one
   instruction per translation block (``-singlestep -d exec,nochain``); every
@@ -10,14 +10,20 @@ Two things the emulators' counters do not give:
 * :func:`m3_cycles`: a cycle MODEL of an executed Cortex-M3 instruction
   sequence: the Cortex-M3 TRM's instruction timings (worst case of a range)
   plus the STM32F1's flash at 72 MHz (2 wait states, 64-bit fetches behind a
-  prefetch buffer). Assumptions, also in docs/firmware.md ("Bench"):
-  a sequential run of instructions costs max(its execution cycles, 3 cycles per
-  64 bits fetched); a taken branch (anything that writes the PC) costs 1 + 2
-  (pipeline refill) + 2 (the target's fetch misses the prefetch buffer); a
-  PC-relative load (literal pool, in flash) 2 + 2 wait states; other loads
+  prefetch buffer). Assumptions, also in docs/firmware.md ("Step cost of the
+  examples"): a taken branch (anything that writes the PC) costs 1 + 2
+  (pipeline refill) + 2 (the target's fetch misses the prefetch buffer), and
+  the sequential run it starts max(its execution cycles, 1 + 3 cycles per
+  further 64-bit line fetched); a PC-relative load (literal pool, in flash)
+  2 + 2 wait states; other loads
   are priced as SRAM loads (2 cycles); UMULL/SMULL/UMLAL/SMLAL 5 (the TRM's
   3-5, without early termination); SDIV/UDIV 12 (2-12). A model, not a
   measurement: the output and bench.json say so (``cycles_model_*``).
+* :func:`trace_stages` (``bench --stages``, both targets): the same trace
+  (``qemu-system-avr -M uno`` for the ATmega328P, priced with the AVR
+  instruction set manual's cycles, :func:`avr_costs`), every instruction given
+  to a stage: the step function or a function of the generated C kept out of
+  line.
 * :func:`isr_cycles`: each interrupt handler of the board code priced once
   through every instruction of its body (each branch not taken, each loop
   once) plus the core's exception entry and return; AVR cycles from the
@@ -26,13 +32,14 @@ Two things the emulators' counters do not give:
 
 from __future__ import annotations
 
+import bisect
 import re
 import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .emulators import EmulatorError, EmulatorTimeout, QEMU_ARM, _kill_group, _new_log, _require, _spawn
+from .emulators import EmulatorError, EmulatorTimeout, QEMU_ARM, QEMU_AVR, _kill_group, _new_log, _require, _spawn
 
 # ---- disassembly ------------------------------------------------------------------
 
@@ -128,60 +135,90 @@ def m3_exec_cycles(insn: Insn) -> int:
     return 1
 
 
-def writes_pc(insn: Insn) -> bool:
-    m, ops = _base(insn.mnemonic), insn.operands
-    return (m in ("b", "bl", "blx", "bx", "cbz", "cbnz", "tbb", "tbh") or ops.startswith("pc,")
-            or (m in ("pop", "ldm", "ldmia") and "pc" in ops))
-
-
-def m3_cycles(pcs: list[int], insns: dict[int, Insn]) -> int:
-    """Modelled cycles of an executed sequence of instruction addresses (module docstring: the assumptions)."""
-    total = exec_run = bytes_run = 0
+def m3_costs(pcs: list[int], insns: dict[int, Insn]) -> list[int]:
+    """Modelled cycles of each instruction of an executed sequence of addresses (module docstring: the
+    assumptions); a fetch-bound run's extra cycles and a taken branch's penalty go to the run's last one."""
+    costs, exec_run, bytes_run = [], 0, 0
     for k, pc in enumerate(pcs):
         insn = insns[pc]
-        exec_run += m3_exec_cycles(insn)
+        costs.append(m3_exec_cycles(insn))
+        exec_run += costs[-1]
         bytes_run += insn.size
         taken = k + 1 < len(pcs) and pcs[k + 1] != pc + insn.size
         if taken or k + 1 == len(pcs):
-            total += max(exec_run, -(-bytes_run // M3_FETCH_BYTES) * (M3_FLASH_WS + 1))
+            lines = -(-bytes_run // M3_FETCH_BYTES)          # the first one: in the branch penalty
+            costs[-1] += max(0, 1 + (lines - 1) * (M3_FLASH_WS + 1) - exec_run)
             exec_run = bytes_run = 0
             if taken:
-                total += M3_REFILL + M3_FLASH_WS
-    return total
+                costs[-1] += M3_REFILL + M3_FLASH_WS
+    return costs
 
 
-# ---- exact Cortex-M3 instruction counts from a QEMU trace ---------------------------------
+def m3_cycles(pcs: list[int], insns: dict[int, Insn]) -> int:
+    """Modelled cycles of an executed sequence of instruction addresses."""
+    return sum(m3_costs(pcs, insns))
+
+
+_AVR_SKIPS = ("cpse", "sbrc", "sbrs", "sbic", "sbis")
+
+
+def avr_costs(pcs: list[int], insns: dict[int, Insn]) -> list[int]:
+    """Cycles of each executed AVR instruction (:func:`avr_cycles`; a taken conditional branch +1, a skip
+    +1 per word skipped). AVR timing is fixed per instruction: this is the datasheet's count, not a model."""
+    costs = []
+    for k, pc in enumerate(pcs):
+        insn = insns[pc]
+        c = avr_cycles(insn.mnemonic)
+        nxt = pcs[k + 1] if k + 1 < len(pcs) else pc + insn.size
+        if nxt != pc + insn.size:
+            if insn.mnemonic.startswith("br"):
+                c += 1
+            elif insn.mnemonic in _AVR_SKIPS:
+                c += (nxt - pc - insn.size) // 2
+        costs.append(c)
+    return costs
+
+
+# ---- QEMU traces: every executed instruction of every step ---------------------------------
 
 _TRACE_PC_RE = re.compile(rb"\[[0-9a-f]+/([0-9a-f]+)/")
+_CALLS = ("bl", "call", "rcall")
 
 
 def step_call_return(insns: dict[int, Insn], step_symbol: str) -> int:
     """The return address of the bench loop's call to the step function."""
-    calls = [a for a, i in insns.items() if _base(i.mnemonic) == "bl" and i.operands.endswith(f"<{step_symbol}>")]
+    calls = [a for a, i in insns.items() if _base(i.mnemonic) in _CALLS and i.operands.endswith(f"<{step_symbol}>")]
     if len(calls) != 1:
         raise EmulatorError(f"the bench image calls {step_symbol} {len(calls)} times, expected once")
     return calls[0] + insns[calls[0]].size
 
 
-def trace_m3_steps(elf: Path, step_symbol: str, timeout_s: float = 300.0) -> tuple[list[int], list[int]]:
-    """(exact instructions, modelled cycles) of every step of a stm32f1 bench image, from a QEMU trace.
+def _qemu_trace_command(elf: Path, target: str) -> list[str]:
+    if target == "stm32f1":
+        return [QEMU_ARM, "-M", "stm32vldiscovery", "-nographic", "-monitor", "none", "-kernel", str(elf),
+                "-serial", "null", "-icount", "shift=0,align=off,sleep=off", "-singlestep",
+                "-d", "exec,nochain", "-D", "/dev/stdout"]
+    return [QEMU_AVR, "-M", "uno", "-nographic", "-monitor", "none", "-bios", str(elf), "-serial", "null",
+            "-singlestep", "-d", "exec,nochain", "-D", "/dev/stdout"]
+
+
+def trace_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None = None,
+                timeout_s: float = 300.0) -> list[list[int]]:
+    """The executed addresses of every step (the first ``max_steps``) of a bench image, from a QEMU trace.
 
     One instruction per translation block, every execution logged: a step is
-    the instructions from ``step_symbol``'s entry to the call's return address
-    (the interrupts taken inside it included: none in practice, see
-    docs/firmware.md). The trace is read as it is written and QEMU stopped at
-    ``hal_halt``.
+    the instructions from ``step_symbol``'s entry to the call's return address.
+    The trace is read as it is written and QEMU stopped at ``hal_halt`` (or
+    after ``max_steps``).
     """
-    insns, funcs = disassemble(elf, "stm32f1")
+    insns, funcs = disassemble(elf, target)
     entry, ret = funcs[step_symbol][0], step_call_return(insns, step_symbol)
     halt = funcs["hal_halt"][0]
-    _require(QEMU_ARM)
-    cmd = [QEMU_ARM, "-M", "stm32vldiscovery", "-nographic", "-monitor", "none", "-kernel", str(elf),
-           "-serial", "null", "-icount", "shift=0,align=off,sleep=off", "-singlestep",
-           "-d", "exec,nochain", "-D", "/dev/stdout"]
+    cmd = _qemu_trace_command(elf, target)
+    _require(cmd[0])
     log = _new_log("qemu-trace-", None)
     proc = _spawn(cmd, log, stdout=subprocess.PIPE)
-    counts, cycles, pcs, inside = [], [], [], False
+    steps, pcs, inside = [], [], False
     deadline = time.monotonic() + timeout_s
     try:
         for n, line in enumerate(proc.stdout):
@@ -191,9 +228,10 @@ def trace_m3_steps(elf: Path, step_symbol: str, timeout_s: float = 300.0) -> tup
             pc = int(m.group(1), 16)
             if inside:
                 if pc == ret:
-                    counts.append(len(pcs))
-                    cycles.append(m3_cycles(pcs, insns))
+                    steps.append(pcs)
                     inside, pcs = False, []
+                    if max_steps is not None and len(steps) == max_steps:
+                        break
                 else:
                     pcs.append(pc)
             elif pc == entry:
@@ -208,9 +246,68 @@ def trace_m3_steps(elf: Path, step_symbol: str, timeout_s: float = 300.0) -> tup
     finally:
         _kill_group(proc)
     log.unlink(missing_ok=True)
-    if not counts:
+    if not steps:
         raise EmulatorError("the QEMU trace has no step")
-    return counts, cycles
+    return steps
+
+
+def trace_m3_steps(elf: Path, step_symbol: str, timeout_s: float = 300.0) -> tuple[list[int], list[int]]:
+    """(exact instructions, modelled cycles) of every step of a stm32f1 bench image (:func:`trace_steps`;
+    an interrupt taken inside a step is counted in it: none in practice, see docs/firmware.md)."""
+    insns, _ = disassemble(elf, "stm32f1")
+    steps = trace_steps(elf, "stm32f1", step_symbol, timeout_s=timeout_s)
+    return [len(pcs) for pcs in steps], [m3_cycles(pcs, insns) for pcs in steps]
+
+
+# ---- stages -----------------------------------------------------------------------------------
+
+def stage_name(function: str, prefix: str) -> str:
+    """ctl_fls_c0_a_levels.isra.7 -> fls_c0_a_levels; ctl_step -> step."""
+    return function.split(".")[0][len(prefix) + 1:]
+
+
+def trace_stages(elf: Path, target: str, prefix: str, max_steps: int) -> dict:
+    """Where the first ``max_steps`` steps of a bench image go, by stage: per stage the mean instructions and
+    cycles (the Cortex-M3 model; the AVR datasheet's cycles) over the steps, and the stage's share.
+
+    The stages are the step function and the functions of the generated C the compiler kept out of line
+    (``<prefix>_fls_*``: membership, levels, zeta, output of each FLS); an instruction of anything else (an
+    inlined helper's out-of-line copy, libgcc) belongs to the stage that called it, and the interrupt
+    handlers' instructions (QEMU's AVR timer follows host time) are left out.
+    """
+    insns, funcs = disassemble(elf, target)
+    stage_funcs = {name for name in funcs if name.split(".")[0] == f"{prefix}_step"
+                   or name.startswith(f"{prefix}_fls_")}
+    isr = set(ISRS[target].values()) | {"__vectors", "__bad_interrupt"}
+    starts = sorted((start, name) for name, (start, _) in funcs.items())
+    keys = [start for start, _ in starts]
+    owner: dict[int, str] = {}
+
+    def function_of(pc: int) -> str:
+        if pc not in owner:
+            k = bisect.bisect_right(keys, pc) - 1
+            owner[pc] = starts[k][1] if k >= 0 else ""
+        return owner[pc]
+
+    steps = trace_steps(elf, target, f"{prefix}_step", max_steps=max_steps)
+    price = m3_costs if target == "stm32f1" else avr_costs
+    totals: dict[str, list[int]] = {}
+    for pcs in steps:
+        pcs = [pc for pc in pcs if function_of(pc) not in isr]
+        current = f"{prefix}_step"
+        for pc, cycles in zip(pcs, price(pcs, insns)):
+            f = function_of(pc)
+            if f in stage_funcs:
+                current = f
+            t = totals.setdefault(stage_name(current, prefix), [0, 0])
+            t[0] += 1
+            t[1] += cycles
+    all_cycles = sum(c for _, c in totals.values())
+    n = len(steps)
+    rows = [{"stage": name, "instructions": round(i / n), "cycles": round(c / n), "share": c / all_cycles}
+            for name, (i, c) in totals.items()]
+    return {"steps": n, "cycles_are": "model" if target == "stm32f1" else "AVR datasheet cycles",
+            "stages": sorted(rows, key=lambda r: -r["cycles"])}
 
 
 # ---- interrupts -----------------------------------------------------------------------------

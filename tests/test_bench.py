@@ -119,3 +119,46 @@ def test_m3_exact_count_matches_systick_within_its_quantum(tmp_path):
     assert all(abs(s - n) <= 2 * quantum for s, n in zip(systick, exact))
     assert abs(sum(systick) / len(systick) - sum(exact) / len(exact)) <= quantum
     assert all(c >= n for c, n in zip(model, exact))
+
+
+def test_cycle_models_price_taken_branches_and_fetches():
+    from hil.cost import Insn, avr_costs, m3_costs
+    # Cortex-M3: three 16-bit ALU ops then a taken branch back: 4 cycles + refill 2 + flash 2 on the branch
+    m3 = {0x100: Insn(2, "adds", "r0, #1"), 0x102: Insn(2, "subs", "r1, #1"), 0x104: Insn(2, "ldr", "r2, [r3, #0]"),
+          0x106: Insn(2, "bne.n", "100 <f>")}
+    assert m3_costs([0x100, 0x102, 0x104, 0x106, 0x100], m3) == [1, 1, 2, 1 + 2 + 2, 1]
+    # a run of 32-bit instructions is fetch-bound: 8 bytes per 3 cycles (2 wait states) after the first line
+    wide = {4 * k: Insn(4, "add.w", "r0, r0, #1") for k in range(8)}
+    assert sum(m3_costs(sorted(wide), wide)) == 1 + 3 * 3
+    assert m3_costs([0x200], {0x200: Insn(2, "ldr", "r0, [pc, #8]")}) == [4]      # literal pool in flash
+    # AVR: a taken conditional branch +1, a skip +1 per word skipped
+    avr = {0: Insn(2, "cp", "r24, r25"), 2: Insn(2, "brne", ".+2"), 4: Insn(2, "sbrs", "r24, 0"),
+           6: Insn(4, "call", "0x0"), 10: Insn(2, "push", "r28")}
+    assert avr_costs([0, 2, 6], avr) == [1, 2, 4]
+    assert avr_costs([4, 10], avr) == [1 + 2, 2]
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+@pytest.mark.parametrize("target", ["stm32f1", "atmega328p"])
+def test_stages_add_up_to_the_step(target, tmp_path):
+    """bench --stages: every traced instruction in one stage; on the AVR the datasheet cycles of the trace
+    agree with simavr's count, on the M3 the instructions with the exact trace count."""
+    from hil.bench import run_bench_image
+    from hil.cost import trace_m3_steps, trace_stages
+    config = pipeline.load(EXAMPLES / "flexible_joint.toml")
+    image = pipeline.build(config, tmp_path, target, bench=True)
+    elf, n = Path(image["elf"]), 5
+    st = trace_stages(elf, target, image["prefix"], n)
+    names = [r["stage"] for r in st["stages"]]
+    assert st["steps"] == n and "step" in names and any(name.startswith("fls_") for name in names)
+    assert sum(r["share"] for r in st["stages"]) == pytest.approx(1.0)
+    instructions = sum(r["instructions"] for r in st["stages"])
+    cycles = sum(r["cycles"] for r in st["stages"])
+    if target == "atmega328p":
+        simavr = run_bench_image(elf, target)[:n]
+        assert cycles == pytest.approx(sum(simavr) / n, rel=0.02)
+    else:
+        exact = trace_m3_steps(elf, image["prefix"] + "_step")[0][:n]
+        assert instructions == pytest.approx(sum(exact) / n, abs=len(names))      # rounding per stage
+        assert cycles > instructions
