@@ -70,6 +70,42 @@ static int64_t it3r_clamp64(int64_t v, int64_t lo, int64_t hi)
 #endif
 
 /*
+ * a b exactly, 16x16->32 bits unsigned. On an AVR with MUL, inline: four MULs
+ * instead of a call of libgcc's __umulhisi3 (whose fixed registers cost spills
+ * around every call); r1 (__zero_reg__) is cleared after. Same result.
+ */
+#if defined(__GNUC__) && defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+__attribute__((always_inline)) static inline uint32_t it3r_umul16(uint16_t a, uint16_t b)
+{
+    uint32_t r;
+    uint8_t z;
+    __asm__(
+        "clr %[z]"            "\n\t"
+        "mul %A[a], %A[b]"    "\n\t"
+        "movw %A[r], r0"      "\n\t"
+        "mul %B[a], %B[b]"    "\n\t"
+        "movw %C[r], r0"      "\n\t"
+        "mul %B[a], %A[b]"    "\n\t"
+        "add %B[r], r0"       "\n\t"
+        "adc %C[r], r1"       "\n\t"
+        "adc %D[r], %[z]"     "\n\t"
+        "mul %A[a], %B[b]"    "\n\t"
+        "add %B[r], r0"       "\n\t"
+        "adc %C[r], r1"       "\n\t"
+        "adc %D[r], %[z]"     "\n\t"
+        "clr r1"
+        : [r] "=&r"(r), [z] "=&r"(z)
+        : [a] "r"(a), [b] "r"(b));
+    return r;
+}
+#else
+static inline uint32_t it3r_umul16(uint16_t a, uint16_t b)
+{
+    return (uint32_t)a * b;
+}
+#endif
+
+/*
  * 16x16->32-bit products with a signed operand. On AVR they are formed from
  * the unsigned product and a correction: libgcc's signed routines
  * (__mulhisi3, __usmulhisi3) end in a skip over `ret` on which
@@ -78,7 +114,7 @@ static int64_t it3r_clamp64(int64_t v, int64_t lo, int64_t hi)
 static int32_t it3r_mul_su(int16_t a, uint16_t b)
 {
 #if defined(__AVR__)
-    uint32_t r = (uint32_t)(uint16_t)a * b;
+    uint32_t r = it3r_umul16((uint16_t)a, b);
     if (a < 0) {
         r -= (uint32_t)b << 16;
     }
@@ -91,7 +127,7 @@ static int32_t it3r_mul_su(int16_t a, uint16_t b)
 #if defined(__AVR__)
 static int32_t it3r_mul_ss(int16_t a, int16_t b)
 {
-    uint32_t r = (uint32_t)(uint16_t)a * (uint16_t)b;
+    uint32_t r = it3r_umul16((uint16_t)a, (uint16_t)b);
     if (a < 0) {
         r -= (uint32_t)(uint16_t)b << 16;
     }
@@ -128,7 +164,7 @@ static int32_t it3r_mul_ss(int16_t a, int16_t b)
 /* a b 2^-16 rounded: Q0.16 times Q0.16 */
 static uint16_t it3r_mulu16(uint16_t a, uint16_t b)
 {
-    return (uint16_t)(((uint32_t)a * b + 0x8000u) >> 16);
+    return (uint16_t)((it3r_umul16(a, b) + 0x8000u) >> 16);
 }
 
 /* floor(a b 2^-16) */
@@ -137,7 +173,7 @@ static uint32_t it3r_mulu32x16(uint32_t a, uint16_t b)
     uint16_t ah = (uint16_t)(a >> 16), al = (uint16_t)a;
     IT3R_HALF(ah);
     IT3R_HALF(al);
-    return (uint32_t)ah * b + (((uint32_t)al * b) >> 16);
+    return it3r_umul16(ah, b) + (it3r_umul16(al, b) >> 16);
 }
 
 /* a b 2^-16 rounded, a signed */
@@ -147,7 +183,7 @@ static int32_t it3r_muls32x16(int32_t a, uint16_t b)
     uint16_t al = (uint16_t)a;
     IT3R_HALF(ah);
     IT3R_HALF(al);
-    return it3r_mul_su(ah, b) + (int32_t)(((uint32_t)al * b + 0x8000u) >> 16);
+    return it3r_mul_su(ah, b) + (int32_t)((it3r_umul16(al, b) + 0x8000u) >> 16);
 }
 
 /* a b = (returned) 2^16 + *lo exactly, a signed: the 48-bit increments of (36) */
@@ -158,7 +194,7 @@ IT3R_MAYBE_UNUSED static int32_t it3r_mul48(int32_t a, uint16_t b, uint16_t *lo)
     uint32_t ll;
     IT3R_HALF(ah);
     IT3R_HALF(al);
-    ll = (uint32_t)al * b;
+    ll = it3r_umul16(al, b);
     *lo = (uint16_t)ll;
     return it3r_mul_su(ah, b) + (int32_t)(ll >> 16);
 }
@@ -174,8 +210,8 @@ IT3R_AVR_INLINE static uint32_t it3r_mulhi(uint32_t a, uint32_t b)
     IT3R_HALF(al);
     IT3R_HALF(bh);
     IT3R_HALF(bl);
-    t = (uint32_t)ah * bl + (((uint32_t)al * bl) >> 16);             /* no partial sum overflows */
-    return (uint32_t)ah * bh + (t >> 16) + (((uint32_t)al * bh + (t & 0xFFFFu)) >> 16);
+    t = it3r_umul16(ah, bl) + (it3r_umul16(al, bl) >> 16);             /* no partial sum overflows */
+    return it3r_umul16(ah, bh) + (t >> 16) + ((it3r_umul16(al, bh) + (t & 0xFFFFu)) >> 16);
 #else
     return (uint32_t)(((uint64_t)a * b) >> 32);
 #endif
@@ -193,7 +229,7 @@ static int32_t it3r_mulhi_s(int32_t a, int32_t b)
     IT3R_HALF(al);
     IT3R_HALF(bh);
     IT3R_HALF(bl);
-    t = it3r_mul_su(ah, bl) + (int32_t)(((uint32_t)al * bl) >> 16);
+    t = it3r_mul_su(ah, bl) + (int32_t)(it3r_umul16(al, bl) >> 16);
     return it3r_mul_ss(ah, bh) + (t >> 16) + ((it3r_mul_su(bh, al) + (int32_t)(t & 0xFFFF)) >> 16);
 #else
     return (int32_t)(((int64_t)a * b) >> 32);
@@ -222,7 +258,7 @@ static uint32_t it3r_mulhi3(uint32_t a, uint32_t b)
     IT3R_HALF(al);
     IT3R_HALF(bh);
     IT3R_HALF(bl);
-    return (uint32_t)ah * bh + (((uint32_t)ah * bl) >> 16) + (((uint32_t)al * bh) >> 16);
+    return it3r_umul16(ah, bh) + (it3r_umul16(ah, bl) >> 16) + (it3r_umul16(al, bh) >> 16);
 }
 
 /* v rounded to its top 16 bits (Q0.32 to Q0.16), saturated at 0xFFFF */
@@ -290,14 +326,14 @@ static uint8_t it3r_norm(uint32_t *v)
 static uint32_t it3r_recip_norm(uint32_t m)
 {
     uint16_t mh = (uint16_t)(m >> 16);                                   /* x in Q0.16 */
-    uint16_t y = (uint16_t)(92521u - (((uint32_t)mh * 61681u) >> 16));    /* Q1.15 */
+    uint16_t y = (uint16_t)(92521u - (it3r_umul16(mh, 61681u) >> 16));    /* Q1.15 */
     uint32_t yy, mx;
     int32_t e, corr;
     int16_t e4;
     uint8_t i;
     for (i = 0; i < 2u; i++) {
         /* x y in Q1.15, 1 - x y in Q0.16 (|.| <= 1/17) */
-        int16_t d = (int16_t)(65536 - 2 * (int32_t)(((uint32_t)mh * y + 0x8000u) >> 16));
+        int16_t d = (int16_t)(65536 - 2 * (int32_t)((it3r_umul16(mh, y) + 0x8000u) >> 16));
         IT3R_HALF(d);
         yy = (uint32_t)((int32_t)y + ((it3r_mul_su(d, y) + 0x8000) >> 16));
         y = yy > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)yy;

@@ -295,6 +295,14 @@ static void test_clamp64(void)
 
 /* ---- products ------------------------------------------------------------------------------- */
 
+static void case_umul16(uint32_t a, uint32_t b)
+{
+    uint32_t got = it3r_umul16((uint16_t)a, (uint16_t)b);
+    uint64_t want = (uint64_t)(uint16_t)a * (uint16_t)b;
+    mix(got);
+    check(got == want, "exact", (uint16_t)a, (uint16_t)b, got, (int64_t)want);
+}
+
 static void case_mul_su(uint32_t a, uint32_t b)
 {
     int32_t got = it3r_mul_su((int16_t)(uint16_t)a, (uint16_t)b);
@@ -703,6 +711,7 @@ int main(void)
     test_sat();
     test_abs();
     test_clamp64();
+    run("umul16", sweep16x16, case_umul16);
     run("mul_su", sweep16x16, case_mul_su);
 #if defined(__AVR__)
     run("mul_ss", sweep16x16, case_mul_ss);
