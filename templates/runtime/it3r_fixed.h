@@ -106,12 +106,24 @@ static inline uint32_t it3r_umul16(uint16_t a, uint16_t b)
 #endif
 
 /*
+ * Products inline where they are formed from four 16x16 ones (AVR), unless
+ * IT3R_SMALL_CODE asks for the smaller, slower image (it3gen build falls
+ * back to it when the fast one does not fit the flash); inline, so an unused
+ * one is no warning.
+ */
+#if defined(__AVR__) && !defined(IT3R_SMALL_CODE)
+#define IT3R_AVR_INLINE __attribute__((always_inline)) inline
+#else
+#define IT3R_AVR_INLINE inline
+#endif
+
+/*
  * 16x16->32-bit products with a signed operand. On AVR they are formed from
  * the unsigned product and a correction: libgcc's signed routines
  * (__mulhisi3, __usmulhisi3) end in a skip over `ret` on which
  * qemu-system-avr 7.2 loops forever (docs/fixed-point.md, "Products").
  */
-static int32_t it3r_mul_su(int16_t a, uint16_t b)
+IT3R_AVR_INLINE static int32_t it3r_mul_su(int16_t a, uint16_t b)
 {
 #if defined(__AVR__)
     uint32_t r = it3r_umul16((uint16_t)a, b);
@@ -125,7 +137,7 @@ static int32_t it3r_mul_su(int16_t a, uint16_t b)
 }
 
 #if defined(__AVR__)
-static int32_t it3r_mul_ss(int16_t a, int16_t b)
+IT3R_AVR_INLINE static int32_t it3r_mul_ss(int16_t a, int16_t b)
 {
     uint32_t r = it3r_umul16((uint16_t)a, (uint16_t)b);
     if (a < 0) {
@@ -149,26 +161,15 @@ static int32_t it3r_mul_ss(int16_t a, int16_t b)
 #define IT3R_NOINLINE
 #endif
 
-/*
- * Products inline where they are formed from four 16x16 ones (AVR), unless
- * IT3R_SMALL_CODE asks for the smaller, slower image (it3gen build falls
- * back to it when the fast one does not fit the flash); inline, so an unused
- * one is no warning.
- */
-#if defined(__AVR__) && !defined(IT3R_SMALL_CODE)
-#define IT3R_AVR_INLINE __attribute__((always_inline)) inline
-#else
-#define IT3R_AVR_INLINE inline
-#endif
 
 /* a b 2^-16 rounded: Q0.16 times Q0.16 */
-static uint16_t it3r_mulu16(uint16_t a, uint16_t b)
+IT3R_AVR_INLINE static uint16_t it3r_mulu16(uint16_t a, uint16_t b)
 {
     return (uint16_t)((it3r_umul16(a, b) + 0x8000u) >> 16);
 }
 
 /* floor(a b 2^-16) */
-static uint32_t it3r_mulu32x16(uint32_t a, uint16_t b)
+IT3R_AVR_INLINE static uint32_t it3r_mulu32x16(uint32_t a, uint16_t b)
 {
     uint16_t ah = (uint16_t)(a >> 16), al = (uint16_t)a;
     IT3R_HALF(ah);
@@ -177,7 +178,7 @@ static uint32_t it3r_mulu32x16(uint32_t a, uint16_t b)
 }
 
 /* a b 2^-16 rounded, a signed */
-static int32_t it3r_muls32x16(int32_t a, uint16_t b)
+IT3R_AVR_INLINE static int32_t it3r_muls32x16(int32_t a, uint16_t b)
 {
     int16_t ah = (int16_t)(a >> 16);
     uint16_t al = (uint16_t)a;
@@ -187,7 +188,7 @@ static int32_t it3r_muls32x16(int32_t a, uint16_t b)
 }
 
 /* a b = (returned) 2^16 + *lo exactly, a signed: the 48-bit increments of (36) */
-IT3R_MAYBE_UNUSED static int32_t it3r_mul48(int32_t a, uint16_t b, uint16_t *lo)
+IT3R_AVR_INLINE static int32_t it3r_mul48(int32_t a, uint16_t b, uint16_t *lo)
 {
     int16_t ah = (int16_t)(a >> 16);
     uint16_t al = (uint16_t)a;
@@ -251,7 +252,7 @@ IT3R_AVR_INLINE static int32_t it3r_mulhi_xk(int32_t x, uint32_t k)
 }
 
 /* a b 2^-32 from the three upper 16x16 products: floor(a b 2^-32) or up to 2 less */
-static uint32_t it3r_mulhi3(uint32_t a, uint32_t b)
+IT3R_AVR_INLINE static uint32_t it3r_mulhi3(uint32_t a, uint32_t b)
 {
     uint16_t ah = (uint16_t)(a >> 16), al = (uint16_t)a, bh = (uint16_t)(b >> 16), bl = (uint16_t)b;
     IT3R_HALF(ah);
@@ -262,7 +263,7 @@ static uint32_t it3r_mulhi3(uint32_t a, uint32_t b)
 }
 
 /* v rounded to its top 16 bits (Q0.32 to Q0.16), saturated at 0xFFFF */
-static uint16_t it3r_round16(uint32_t v)
+IT3R_AVR_INLINE static uint16_t it3r_round16(uint32_t v)
 {
     return v >= 0xFFFF8000u ? (uint16_t)0xFFFFu : (uint16_t)((v + 0x8000u) >> 16);
 }
@@ -293,7 +294,7 @@ static uint16_t it3r_scale16(uint32_t v, int16_t sh)
 }
 
 /* |x - c| of two Q1.30 values, Q2.30 */
-static uint32_t it3r_dist(int32_t x, int32_t c)
+IT3R_AVR_INLINE static uint32_t it3r_dist(int32_t x, int32_t c)
 {
     return x >= c ? (uint32_t)x - (uint32_t)c : (uint32_t)c - (uint32_t)x;
 }
