@@ -153,6 +153,60 @@ def _clamped(t: Target, value: str, lo: float, hi: float, frac: int) -> str:
     return f"(int32_t){t.prefix}_clamp64({value}, (int64_t){q_literal(lo, frac)}, (int64_t){q_literal(hi, frac)})"
 
 
+I32_LO, I32_HI = -2 ** 31, 2 ** 31 - 1
+
+
+def _term_interval(term: ir.Term) -> tuple[int, int]:
+    """The exact range of a term's contribution to the accumulator over every int32 signal value."""
+    if isinstance(term, ir.ProductTerm):
+        k = abs(term.k)
+        lo, hi = (I32_LO * k) >> 32, (I32_HI * k) >> 32          # floor(x k 2^-32)
+        return (lo, hi) if term.k >= 0 else (-hi, -lo)
+    if term.shift > 0:
+        n = term.shift
+        lo, hi = ((I32_LO >> (n - 1)) + 1) >> 1, ((I32_HI >> (n - 1)) + 1) >> 1
+    else:
+        lo, hi = I32_LO * 2 ** -term.shift, I32_HI * 2 ** -term.shift
+    return (lo, hi) if term.sign > 0 else (-hi, -lo)
+
+
+def _lincomb_fits_i32(op: ir.LinComb) -> bool:
+    """Whether the accumulator fits int32 for every value of the terms' signals (each term's range holds
+    0, so every partial sum does too): then int32 arithmetic gives the int64 result bit for bit."""
+    ranges = [_term_interval(term) for term in op.terms]
+    return (I32_LO <= sum(r[0] for r in ranges) and sum(r[1] for r in ranges) <= I32_HI
+            and all(isinstance(term, ir.ProductTerm) or term.shift >= 0 for term in op.terms))
+
+
+def _lincomb32(op: ir.LinComb, t: Target) -> str:
+    """A linear combination whose accumulator provably fits int32 (no 64-bit arithmetic on the AVR)."""
+    o, p = op.out, t.prefix
+    lines = [f"    /* {op.comment} */", "    {", "        int32_t acc = 0;   /* fits int32 for every input */"]
+    for term in op.terms:
+        x = term.signal.c_name
+        note = f"   /* {term.name} = {real(term.coef)} */" if term.name else ""
+        if isinstance(term, ir.ProductTerm):
+            lines.append(f"        acc {'+' if term.k >= 0 else '-'}= {p}_mulhi_xk({x}, {abs(term.k)}u);"
+                         + (note or f"   /* {real(term.coef)} */"))
+        elif term.shift > 0:
+            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {shift_round32(x, term.shift)};{note}")
+        else:
+            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {x};{note}")
+    formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
+    if op.clamp:
+        lo, hi = op.clamp
+        lines.append(f"        {o.c_name} = {_clamped(t, shift_round('(int64_t)acc', op.shift), lo, hi, o.frac)};   "
+                     f"/* {formats}, [{real(lo)}, {real(hi)}] */")
+    elif op.shift > 0:        # |result| <= 2^30: no saturation
+        lines.append(f"        {o.c_name} = {shift_round32('acc', op.shift)};   /* {formats} */")
+    elif op.shift == 0:
+        lines.append(f"        {o.c_name} = acc;   /* {formats} */")
+    else:
+        lines.append(f"        {o.c_name} = {p}_sat_shl(acc, {-op.shift}u, s);   /* {formats} */")
+    lines.append("    }")
+    return "\n".join(lines) + "\n"
+
+
 def _lincomb(op: ir.LinComb, t: Target) -> str:
     o, p = op.out, t.prefix
     if not t.fixed:
@@ -162,6 +216,8 @@ def _lincomb(op: ir.LinComb, t: Target) -> str:
             for term in op.terms)
         value = _clamped(t, total, *op.clamp, o.frac) if op.clamp else total
         return f"    /* {op.comment} */\n    {o.c_name} = {value};\n"
+    if _lincomb_fits_i32(op):
+        return _lincomb32(op, t)
     lines = [f"    /* {op.comment} */", "    {", "        int64_t acc = 0;"]
     for term in op.terms:
         x = term.signal.c_name

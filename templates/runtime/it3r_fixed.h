@@ -42,6 +42,24 @@ static int32_t it3r_sat(int64_t v, it3r_state_t *s)
     return (int32_t)v;
 }
 
+/* v 2^m saturated to int32 (counted), 1 <= m <= 31: the compares on AVR, the int64 product elsewhere */
+IT3R_MAYBE_UNUSED static int32_t it3r_sat_shl(int32_t v, uint8_t m, it3r_state_t *s)
+{
+#if defined(__AVR__)
+    if (v > (int32_t)(IT3R_I32_MAX >> m)) {
+        s->overflow_count++;
+        return (int32_t)IT3R_I32_MAX;
+    }
+    if (v < (int32_t)(IT3R_I32_MIN >> m)) {
+        s->overflow_count++;
+        return (int32_t)IT3R_I32_MIN;
+    }
+    return (int32_t)((uint32_t)v << m);
+#else
+    return it3r_sat((int64_t)v * ((int64_t)1 << m), s);
+#endif
+}
+
 /* |v|, saturated (counted) for the one value without a positive counterpart */
 IT3R_MAYBE_UNUSED static int32_t it3r_abs(int32_t v, it3r_state_t *s)
 {

@@ -295,6 +295,18 @@ static void test_clamp64(void)
 
 /* ---- products ------------------------------------------------------------------------------- */
 
+/* v 2^m saturated and counted, m = 1 .. 31 (b picks m) */
+static void case_sat_shl(uint32_t a, uint32_t b)
+{
+    it3r_state_t st = {0};
+    uint8_t m = (uint8_t)(1u + b % 31u);
+    int64_t v = (int64_t)(int32_t)a * ((int64_t)1 << m);
+    int32_t want = v > INT32_MAX ? INT32_MAX : (v < INT32_MIN ? INT32_MIN : (int32_t)v);
+    int32_t got = it3r_sat_shl((int32_t)a, m, &st);
+    mix((uint32_t)got);
+    check(got == want && st.overflow_count == (uint32_t)(want != v), "saturated, counted", (int32_t)a, m, got, want);
+}
+
 static void case_umul16(uint32_t a, uint32_t b)
 {
     uint32_t got = it3r_umul16((uint16_t)a, (uint16_t)b);
@@ -712,6 +724,7 @@ int main(void)
     test_abs();
     test_clamp64();
     run("umul16", sweep16x16, case_umul16);
+    run("sat_shl", sweep32x32, case_sat_shl);
     run("mul_su", sweep16x16, case_mul_su);
 #if defined(__AVR__)
     run("mul_ss", sweep16x16, case_mul_ss);
