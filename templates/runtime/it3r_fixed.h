@@ -318,7 +318,7 @@ IT3R_AVR_INLINE static uint32_t it3r_dist(int32_t x, int32_t c)
 }
 
 /* Shift *v left until its top bit is set (v > 0); returns the number of places. */
-static uint8_t it3r_norm(uint32_t *v)
+IT3R_AVR_INLINE static uint8_t it3r_norm(uint32_t *v)
 {
     uint8_t k = 0, i;
     if (*v < 0x10000u) {
@@ -342,7 +342,7 @@ static uint8_t it3r_norm(uint32_t *v)
  * Newton-Raphson steps y <- y + y (1 - x y) in Q1.15 and one in Q1.31;
  * relative error <= 2^-27 (docs/fixed-point.md).
  */
-static uint32_t it3r_recip_norm(uint32_t m)
+IT3R_AVR_INLINE static uint32_t it3r_recip_norm(uint32_t m)
 {
     uint16_t mh = (uint16_t)(m >> 16);                                   /* x in Q0.16 */
     uint16_t y = (uint16_t)(92521u - (it3r_umul16(mh, 61681u) >> 16));    /* Q1.15 */
