@@ -33,7 +33,6 @@ class Target:
     description: str
     clock_hz: float = 0.0         # the CPU clock (0: not a fixed-rate MCU)
     small_code_fallback: bool = False   # rebuilt with <P>_SMALL_CODE when the fast image overflows flash
-    param_write_fallback: bool = False  # rebuilt without PARAM_WRITE's staging buffer when the RAM overflows
 
 
 TARGETS = {
@@ -43,7 +42,7 @@ TARGETS = {
                       "STM32F103 (72 MHz Cortex-M3, no FPU); QEMU stm32vldiscovery", clock_hz=72e6),
     "atmega328p": Target("atmega328p", 32 * 1024 - 512, 2048, 256, "avr-size",
                          "ATmega328P (16 MHz, 2 KiB RAM; 512 B of flash kept for a bootloader)",
-                         clock_hz=16e6, small_code_fallback=True, param_write_fallback=True),
+                         clock_hz=16e6, small_code_fallback=True),
     "host": Target("host", 1 << 30, 1 << 30, 0, "size", "POSIX host over a pseudo-terminal"),
 }
 

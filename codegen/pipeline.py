@@ -366,9 +366,10 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     :func:`bench_measurements`, then ``drawn`` (:func:`codegen.firmware.random_measurements`) if given.
     An AVR image whose fast
     form overflows the flash is rebuilt with the products not inlined
-    (``<P>_SMALL_CODE``), and one that then overflows the RAM without the
-    PARAM_WRITE staging buffer (``IT3_NO_PARAM_WRITE``: the board takes no
-    parameter image). Raises DoesNotFit when the image exceeds the target.
+    (``<P>_SMALL_CODE``), and a protocol image (on any target) that then
+    overflows the RAM without the PARAM_WRITE staging buffer
+    (``IT3_NO_PARAM_WRITE``: the board takes no parameter image). Raises
+    DoesNotFit when the image exceeds the target.
     """
     from .firmware import (TARGETS, bench_inputs, check_fit, glue_files, input_values, make, sizes, stack_reserve,
                            step_stack)
@@ -392,7 +393,7 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
 
     small = f"{layout['prefix'].upper()}_SMALL_CODE"     # products not inlined (docs/fixed-point.md)
     candidates = [()] + ([(small,)] if spec.small_code_fallback else [])
-    if spec.param_write_fallback and not bench:    # no RAM for a second copy of the parameters
+    if not bench:                                  # on any target: no RAM for a second copy of the parameters
         candidates += [defines + ("IT3_NO_PARAM_WRITE",) for defines in candidates]
     for defines in candidates:                     # the first that fits; the last one's error else
         last = defines == candidates[-1]

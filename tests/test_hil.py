@@ -291,3 +291,17 @@ def test_a_clean_run_passes(monkeypatch, tmp_path):
     from codegen import cli
     _fake_hil(monkeypatch)
     assert cli.main(["hil", "x.toml", "--target", "host", "--realtime", "--out", str(tmp_path)]) == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("example, staged", [("two_link_manipulator", False), ("patrol_robot", True)])
+def test_a_board_without_ram_for_the_staging_buffer_takes_no_image(tmp_path, example, staged):
+    """Issue 11 item 2 on the STM32F1 (8 KiB): the two-link arm's 5,954-byte image leaves no RAM for a staged
+    copy, so its protocol image is built without PARAM_WRITE (and says so) rather than not at all; the patrol
+    robot's keeps it."""
+    from conftest import EXAMPLES, run_cli
+    proc = run_cli("build", str(EXAMPLES / f"{example}.toml"), "--target", "stm32f1", "--out", str(tmp_path / "b"),
+                   "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "b" / "build.json").read_text())["param_write"] is staged
+    assert ("no PARAM_WRITE" in proc.stdout) is not staged
