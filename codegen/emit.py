@@ -11,6 +11,7 @@ spells them in C.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 from . import ir
 from .c_runtime import EXT_BITS
@@ -178,10 +179,10 @@ def _lincomb_fits_i32(op: ir.LinComb) -> bool:
             and all(isinstance(term, ir.ProductTerm) or term.shift >= 0 for term in op.terms))
 
 
-def _lincomb32(op: ir.LinComb, t: Target) -> str:
-    """A linear combination whose accumulator provably fits int32 (no 64-bit arithmetic on the AVR)."""
-    o, p = op.out, t.prefix
-    lines = [f"    /* {op.comment} */", "    {", "        int32_t acc = 0;   /* fits int32 for every input */"]
+def _lincomb_terms(op: ir.LinComb, p: str, unshifted: Callable[[str, int], str]) -> list[str]:
+    """The ``acc +=`` lines of a linear combination; ``unshifted(x, shift)`` forms a +-x term not shifted
+    right (the int32 accumulator adds x itself, the int64 one x widened and shifted left)."""
+    lines = []
     for term in op.terms:
         x = term.signal.c_name
         note = f"   /* {term.name} = {real(term.coef)} */" if term.name else ""
@@ -191,7 +192,15 @@ def _lincomb32(op: ir.LinComb, t: Target) -> str:
         elif term.shift > 0:
             lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {shift_round32(x, term.shift)};{note}")
         else:
-            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {x};{note}")
+            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {unshifted(x, term.shift)};{note}")
+    return lines
+
+
+def _lincomb32(op: ir.LinComb, t: Target) -> str:
+    """A linear combination whose accumulator provably fits int32 (no 64-bit arithmetic on the AVR)."""
+    o, p = op.out, t.prefix
+    lines = [f"    /* {op.comment} */", "    {", "        int32_t acc = 0;   /* fits int32 for every input */"]
+    lines += _lincomb_terms(op, p, lambda x, shift: x)
     formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
     if op.clamp:
         lo, hi = op.clamp
@@ -219,16 +228,7 @@ def _lincomb(op: ir.LinComb, t: Target) -> str:
     if _lincomb_fits_i32(op):
         return _lincomb32(op, t)
     lines = [f"    /* {op.comment} */", "    {", "        int64_t acc = 0;"]
-    for term in op.terms:
-        x = term.signal.c_name
-        note = f"   /* {term.name} = {real(term.coef)} */" if term.name else ""
-        if isinstance(term, ir.ProductTerm):
-            lines.append(f"        acc {'+' if term.k >= 0 else '-'}= {p}_mulhi_xk({x}, {abs(term.k)}u);"
-                         + (note or f"   /* {real(term.coef)} */"))
-        elif term.shift > 0:
-            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {shift_round32(x, term.shift)};{note}")
-        else:
-            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {shift_round('(int64_t)' + x, term.shift)};{note}")
+    lines += _lincomb_terms(op, p, lambda x, shift: shift_round('(int64_t)' + x, shift))
     formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
     if op.clamp:
         lo, hi = op.clamp
