@@ -11,9 +11,9 @@ spells them in C.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 from . import ir
+from .ir import ShiftTerm
 from .c_runtime import EXT_BITS
 from .qformat import format_name, q_literal
 
@@ -148,13 +148,30 @@ def theta_update_block(t: Target, f: ir.FLSPlan, g: str, th: str, tl: str, z: st
 
 
 def _clamped(t: Target, value: str, lo: float, hi: float, frac: int) -> str:
-    """value (an int64 expression in format frac, or a float) clamped to [lo, hi]."""
-    if not t.fixed:
-        return f"{t.prefix}_clampf({value}, {t.lit(lo)}, {t.lit(hi)})"
-    return f"(int32_t){t.prefix}_clamp64({value}, (int64_t){q_literal(lo, frac)}, (int64_t){q_literal(hi, frac)})"
+    """value (a float expression) clamped to [lo, hi]."""
+    return f"{t.prefix}_clampf({value}, {t.lit(lo)}, {t.lit(hi)})"
 
 
 I32_LO, I32_HI = -2 ** 31, 2 ** 31 - 1
+
+
+def _clamp_bounds(lo: float, hi: float, frac: int) -> tuple[int, int]:
+    """[lo, hi] in format frac: inside int32 (the clamped signal's format holds its clamp)."""
+    qlo, qhi = q_literal(lo, frac), q_literal(hi, frac)
+    assert I32_LO <= qlo <= qhi <= I32_HI, (lo, hi, frac)
+    return qlo, qhi
+
+
+def _clamp32(t: Target, x: str, n: int, lo: float, hi: float, frac: int) -> str:
+    """The int32 variable x shifted right by n (rounded; n < 0: left) and clamped to [lo, hi] in format frac,
+    in int32 arithmetic: a left shift compares x with the bounds shifted back, so it cannot overflow."""
+    qlo, qhi = _clamp_bounds(lo, hi, frac)
+    if n > 0:
+        return f"{t.prefix}_clamp32({shift_round32(x, n)}, {qlo}, {qhi})"
+    if n == 0:
+        return f"{t.prefix}_clamp32({x}, {qlo}, {qhi})"
+    m = -n
+    return f"({x} > {qhi >> m} ? {qhi} : ({x} < {-((-qlo) >> m)} ? {qlo} : (int32_t)((uint32_t){x} << {m})))"
 
 
 def _term_interval(term: ir.Term) -> tuple[int, int]:
@@ -179,32 +196,26 @@ def _lincomb_fits_i32(op: ir.LinComb) -> bool:
             and all(isinstance(term, ir.ProductTerm) or term.shift >= 0 for term in op.terms))
 
 
-def _lincomb_terms(op: ir.LinComb, p: str, unshifted: Callable[[str, int], str]) -> list[str]:
-    """The ``acc +=`` lines of a linear combination; ``unshifted(x, shift)`` forms a +-x term not shifted
-    right (the int32 accumulator adds x itself, the int64 one x widened and shifted left)."""
-    lines = []
-    for term in op.terms:
-        x = term.signal.c_name
-        note = f"   /* {term.name} = {real(term.coef)} */" if term.name else ""
-        if isinstance(term, ir.ProductTerm):
-            lines.append(f"        acc {'+' if term.k >= 0 else '-'}= {p}_mulhi_xk({x}, {abs(term.k)}u);"
-                         + (note or f"   /* {real(term.coef)} */"))
-        elif term.shift > 0:
-            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {shift_round32(x, term.shift)};{note}")
-        else:
-            lines.append(f"        acc {'+' if term.sign > 0 else '-'}= {unshifted(x, term.shift)};{note}")
-    return lines
+def _lincomb_term(term: ir.Term, p: str) -> tuple[bool, str, str]:
+    """A term as (subtracted, int32 value, comment); a term shifted left (shift < 0) gives x itself."""
+    x = term.signal.c_name
+    note = f"   /* {term.name} = {real(term.coef)} */" if term.name else ""
+    if isinstance(term, ir.ProductTerm):
+        return term.k < 0, f"{p}_mulhi_xk({x}, {abs(term.k)}u)", note or f"   /* {real(term.coef)} */"
+    return term.sign < 0, shift_round32(x, term.shift) if term.shift > 0 else x, note
 
 
 def _lincomb32(op: ir.LinComb, t: Target) -> str:
     """A linear combination whose accumulator provably fits int32 (no 64-bit arithmetic on the AVR)."""
     o, p = op.out, t.prefix
     lines = [f"    /* {op.comment} */", "    {", "        int32_t acc = 0;   /* fits int32 for every input */"]
-    lines += _lincomb_terms(op, p, lambda x, shift: x)
+    for term in op.terms:
+        neg, value, note = _lincomb_term(term, p)
+        lines.append(f"        acc {'-' if neg else '+'}= {value};{note}")
     formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
     if op.clamp:
         lo, hi = op.clamp
-        lines.append(f"        {o.c_name} = {_clamped(t, shift_round('(int64_t)acc', op.shift), lo, hi, o.frac)};   "
+        lines.append(f"        {o.c_name} = {_clamp32(t, 'acc', op.shift, lo, hi, o.frac)};   "
                      f"/* {formats}, [{real(lo)}, {real(hi)}] */")
     elif op.shift > 0:        # |result| <= 2^30: no saturation
         lines.append(f"        {o.c_name} = {shift_round32('acc', op.shift)};   /* {formats} */")
@@ -227,15 +238,22 @@ def _lincomb(op: ir.LinComb, t: Target) -> str:
         return f"    /* {op.comment} */\n    {o.c_name} = {value};\n"
     if _lincomb_fits_i32(op):
         return _lincomb32(op, t)
-    lines = [f"    /* {op.comment} */", "    {", "        int64_t acc = 0;"]
-    lines += _lincomb_terms(op, p, lambda x, shift: shift_round('(int64_t)' + x, shift))
+    assert -31 <= op.shift <= 62 and all(isinstance(term, ir.ProductTerm) or term.shift >= -31 for term in op.terms)
+    lines = [f"    /* {op.comment} */", "    {", f"        {p}_wide_t acc = {p}_wide0();   /* 64 bits: int32 words on AVR */"]
+    for term in op.terms:
+        neg, value, note = _lincomb_term(term, p)
+        if isinstance(term, ir.ShiftTerm) and term.shift < 0:
+            call = f"{p}_wadd_shl(&acc, {value}, {-term.shift}u, {int(neg)}u)"
+        else:
+            call = f"{p}_w{'sub' if neg else 'add'}(&acc, {value})"
+        lines.append(f"        {call};{note}")
     formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
     if op.clamp:
-        lo, hi = op.clamp
-        lines.append(f"        {o.c_name} = {_clamped(t, shift_round('acc', op.shift), lo, hi, o.frac)};   "
-                     f"/* {formats}, [{real(lo)}, {real(hi)}] */")
+        qlo, qhi = _clamp_bounds(*op.clamp, o.frac)
+        lines.append(f"        {o.c_name} = {p}_wclamp(acc, {op.shift}, {qlo}, {qhi});   "
+                     f"/* {formats}, [{real(op.clamp[0])}, {real(op.clamp[1])}] */")
     else:
-        lines.append(f"        {o.c_name} = {p}_sat({shift_round('acc', op.shift)}, s);   /* {formats} */")
+        lines.append(f"        {o.c_name} = {p}_wsat(acc, {op.shift}, s);   /* {formats} */")
     lines.append("    }")
     return "\n".join(lines) + "\n"
 
@@ -245,7 +263,9 @@ def _mul(op: ir.Mul, t: Target) -> str:
     sign = "-" if op.negate else ""
     if not t.fixed:
         return f"    {o} = {sign}{a} * {b};   /* {op.comment} */\n"
-    return f"    {o} = {t.prefix}_sat({shift_round(f'{sign}(int64_t){a} * {b}', op.shift)}, s);   /* {op.comment} */\n"
+    assert -31 <= op.shift <= 62
+    return (f"    {o} = {t.prefix}_wsat({t.prefix}_wmul({a}, {b}, {int(op.negate)}u), {op.shift}, s);   "
+            f"/* {op.comment} */\n")
 
 
 def _mul_clamp(op: ir.MulClamp, t: Target) -> str:
@@ -253,8 +273,10 @@ def _mul_clamp(op: ir.MulClamp, t: Target) -> str:
     sign = "-" if op.negate else ""
     if not t.fixed:
         return f"    /* {op.comment} */\n    {o.c_name} = {_clamped(t, f'{sign}{a} * {b}', op.lo, op.hi, o.frac)};\n"
-    product = shift_round(f"{sign}(int64_t){a} * {b}", op.shift)
-    return (f"    /* {op.comment} */\n    {o.c_name} = {_clamped(t, product, op.lo, op.hi, o.frac)};   "
+    assert -31 <= op.shift <= 62
+    qlo, qhi = _clamp_bounds(op.lo, op.hi, o.frac)
+    product = f"{t.prefix}_wmul({a}, {b}, {int(op.negate)}u)"
+    return (f"    /* {op.comment} */\n    {o.c_name} = {t.prefix}_wclamp({product}, {op.shift}, {qlo}, {qhi});   "
             f"/* [{real(op.lo)}, {real(op.hi)}] */\n")
 
 
@@ -267,16 +289,24 @@ def _add_const(op: ir.AddConst, t: Target) -> str:
     o, x = op.out, op.x
     if not t.fixed:
         return f"    {o.c_name} = {x.c_name} + {t.lit(op.value)};   /* {op.comment} */\n"
-    return (f"    {o.c_name} = {t.prefix}_sat({shift_round('(int64_t)' + x.c_name, x.frac - o.frac)} "
-            f"+ (int64_t){q_literal(op.value, o.frac)}, s);   /* {op.comment} */\n")
+    n, c, p = x.frac - o.frac, q_literal(op.value, o.frac), t.prefix
+    term = ShiftTerm(x, 1.0, "", 1, n)
+    lo, hi = _term_interval(term)
+    if n >= 0 and I32_LO <= lo + c and hi + c <= I32_HI:      # no saturation for any x: int32
+        value = x.c_name if n == 0 else shift_round32(x.c_name, n)
+        return f"    {o.c_name} = {value} + {c};   /* {op.comment} */\n"
+    add = (f"{p}_wadd_shl(&acc, {x.c_name}, {-n}u, 0u)" if n < 0
+           else f"{p}_wadd(&acc, {x.c_name if n == 0 else shift_round32(x.c_name, n)})")
+    return "\n".join([f"    /* {op.comment} */", "    {", f"        {p}_wide_t acc = {p}_wide0();",
+                      f"        {add};", f"        {p}_wadd(&acc, {c});", f"        {o.c_name} = {p}_wsat(acc, 0, s);",
+                      "    }"]) + "\n"
 
 
 def _clamp(op: ir.Clamp, t: Target) -> str:
     o, x = op.out, op.x
     if not t.fixed:
         return f"    {o.c_name} = {_clamped(t, x.c_name, op.lo, op.hi, o.frac)};   /* {op.comment} */\n"
-    value = shift_round("(int64_t)" + x.c_name, x.frac - o.frac)
-    return (f"    {o.c_name} = {_clamped(t, value, op.lo, op.hi, o.frac)};   "
+    return (f"    {o.c_name} = {_clamp32(t, x.c_name, x.frac - o.frac, op.lo, op.hi, o.frac)};   "
             f"/* {op.comment}, [{real(op.lo)}, {real(op.hi)}] */\n")
 
 

@@ -35,7 +35,7 @@
 #define IT3R_ONE ((int64_t)1073741824)   /* 1.0 in Q1.30 */
 
 /* Saturate to int32, counting the event. */
-static int32_t it3r_sat(int64_t v, it3r_state_t *s)
+IT3R_MAYBE_UNUSED static int32_t it3r_sat(int64_t v, it3r_state_t *s)
 {
     if (v > IT3R_I32_MAX) { s->overflow_count++; return (int32_t)IT3R_I32_MAX; }
     if (v < IT3R_I32_MIN) { s->overflow_count++; return (int32_t)IT3R_I32_MIN; }
@@ -70,7 +70,12 @@ IT3R_MAYBE_UNUSED static int32_t it3r_abs(int32_t v, it3r_state_t *s)
     return v < 0 ? -v : v;
 }
 
-static int64_t it3r_clamp64(int64_t v, int64_t lo, int64_t hi)
+IT3R_MAYBE_UNUSED static int64_t it3r_clamp64(int64_t v, int64_t lo, int64_t hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+static inline int32_t it3r_clamp32(int32_t v, int32_t lo, int32_t hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
 }
@@ -120,6 +125,46 @@ __attribute__((always_inline)) static inline uint32_t it3r_umul16(uint16_t a, ui
 static inline uint32_t it3r_umul16(uint16_t a, uint16_t b)
 {
     return (uint32_t)a * b;
+}
+#endif
+
+/*
+ * a b = *hi 2^32 + *lo exactly, 32x32->64 bits unsigned, on an AVR with MUL: the four 16x16 products
+ * in one asm block (avr-gcc spills the 32-bit temporaries of the same sum in C).
+ */
+#if defined(__GNUC__) && defined(__AVR_ARCH__) && defined(__AVR_HAVE_MUL__)
+#define IT3R_UMUL32_ASM 1
+__attribute__((always_inline)) static inline void it3r_umul32(uint32_t a, uint32_t b, uint32_t *hi_, uint32_t *lo_)
+{
+    uint32_t hi, lo, t;
+    uint8_t z;
+    __asm__(
+        "clr %[z]"                 "\n\t"
+        "mul %A[a], %A[b]"         "\n\t" "movw %A[lo], r0"   "\n\t"
+        "mul %B[a], %B[b]"         "\n\t" "movw %C[lo], r0"   "\n\t"
+        "mul %B[a], %A[b]"         "\n\t" "add %B[lo], r0"    "\n\t" "adc %C[lo], r1" "\n\t" "adc %D[lo], %[z]" "\n\t"
+        "mul %A[a], %B[b]"         "\n\t" "add %B[lo], r0"    "\n\t" "adc %C[lo], r1" "\n\t" "adc %D[lo], %[z]" "\n\t"
+        "mul %C[a], %C[b]"         "\n\t" "movw %A[hi], r0"   "\n\t"
+        "mul %D[a], %D[b]"         "\n\t" "movw %C[hi], r0"   "\n\t"
+        "mul %D[a], %C[b]"         "\n\t" "add %B[hi], r0"    "\n\t" "adc %C[hi], r1" "\n\t" "adc %D[hi], %[z]" "\n\t"
+        "mul %C[a], %D[b]"         "\n\t" "add %B[hi], r0"    "\n\t" "adc %C[hi], r1" "\n\t" "adc %D[hi], %[z]" "\n\t"
+        "mul %A[a], %C[b]"         "\n\t" "movw %A[t], r0"    "\n\t"
+        "mul %B[a], %D[b]"         "\n\t" "movw %C[t], r0"    "\n\t"
+        "mul %B[a], %C[b]"         "\n\t" "add %B[t], r0"     "\n\t" "adc %C[t], r1"  "\n\t" "adc %D[t], %[z]"  "\n\t"
+        "mul %A[a], %D[b]"         "\n\t" "add %B[t], r0"     "\n\t" "adc %C[t], r1"  "\n\t" "adc %D[t], %[z]"  "\n\t"
+        "add %C[lo], %A[t]"        "\n\t" "adc %D[lo], %B[t]" "\n\t" "adc %A[hi], %C[t]" "\n\t"
+        "adc %B[hi], %D[t]"        "\n\t" "adc %C[hi], %[z]"  "\n\t" "adc %D[hi], %[z]"  "\n\t"
+        "mul %C[a], %A[b]"         "\n\t" "movw %A[t], r0"    "\n\t"
+        "mul %D[a], %B[b]"         "\n\t" "movw %C[t], r0"    "\n\t"
+        "mul %D[a], %A[b]"         "\n\t" "add %B[t], r0"     "\n\t" "adc %C[t], r1"  "\n\t" "adc %D[t], %[z]"  "\n\t"
+        "mul %C[a], %B[b]"         "\n\t" "add %B[t], r0"     "\n\t" "adc %C[t], r1"  "\n\t" "adc %D[t], %[z]"  "\n\t"
+        "add %C[lo], %A[t]"        "\n\t" "adc %D[lo], %B[t]" "\n\t" "adc %A[hi], %C[t]" "\n\t"
+        "adc %B[hi], %D[t]"        "\n\t" "adc %C[hi], %[z]"  "\n\t" "adc %D[hi], %[z]"  "\n\t"
+        "clr r1"
+        : [hi] "=&r"(hi), [lo] "=&r"(lo), [t] "=&r"(t), [z] "=&r"(z)
+        : [a] "r"(a), [b] "r"(b));
+    *hi_ = hi;
+    *lo_ = lo;
 }
 #endif
 
@@ -221,7 +266,11 @@ IT3R_AVR_INLINE static int32_t it3r_mul48(int32_t a, uint16_t b, uint16_t *lo)
 /* floor(a b 2^-32) */
 IT3R_AVR_INLINE static uint32_t it3r_mulhi(uint32_t a, uint32_t b)
 {
-#if defined(__AVR__)
+#if defined(IT3R_UMUL32_ASM)
+    uint32_t hi, lo;
+    it3r_umul32(a, b, &hi, &lo);
+    return hi;
+#elif defined(__AVR__)
     /* from four 16x16 products: avr-gcc's 64-bit product and shift take 1.4 times as long */
     uint16_t ah = (uint16_t)(a >> 16), al = (uint16_t)a, bh = (uint16_t)(b >> 16), bl = (uint16_t)b;
     uint32_t t;
@@ -239,7 +288,17 @@ IT3R_AVR_INLINE static uint32_t it3r_mulhi(uint32_t a, uint32_t b)
 /* floor(a b 2^-32), a and b signed */
 static int32_t it3r_mulhi_s(int32_t a, int32_t b)
 {
-#if defined(__AVR__)
+#if defined(IT3R_UMUL32_ASM)
+    uint32_t hi, lo;                                  /* the unsigned product, its high word corrected */
+    it3r_umul32((uint32_t)a, (uint32_t)b, &hi, &lo);
+    if (a < 0) {
+        hi -= (uint32_t)b;
+    }
+    if (b < 0) {
+        hi -= (uint32_t)a;
+    }
+    return (int32_t)hi;
+#elif defined(__AVR__)
     /* from four 16x16 products (Hacker's Delight 8-2): no partial sum overflows */
     int16_t ah = (int16_t)(a >> 16), bh = (int16_t)(b >> 16);
     uint16_t al = (uint16_t)a, bl = (uint16_t)b;
@@ -267,6 +326,270 @@ IT3R_AVR_INLINE static int32_t it3r_mulhi_xk(int32_t x, uint32_t k)
 #else
     return (int32_t)(((int64_t)x * (int64_t)k) >> 32);
 #endif
+}
+
+/* inline wherever the caller's constants (shifts, bounds) fold, on every target (not in the small AVR image) */
+#if defined(__GNUC__) && !(defined(__AVR__) && defined(IT3R_SMALL_CODE))
+#define IT3R_FOLD __attribute__((always_inline)) inline
+#else
+#define IT3R_FOLD inline
+#endif
+
+/*
+ * A 64-bit intermediate (linear-combination accumulator, product of two
+ * signals) before it is rounded and saturated to int32. On AVR it is two
+ * 32-bit words, value hi 2^32 + lo, with 32-bit operations only: avr-gcc
+ * forms int64 arithmetic in libgcc calls (__muldi3, __ashrdi3, ...),
+ * hundreds of cycles each. int64_t elsewhere (the Cortex-M3 has SMULL).
+ * Both give the same value bit for bit.
+ */
+#if defined(__AVR__)
+typedef struct {
+    int32_t hi;
+    uint32_t lo;
+} it3r_wide_t;
+#else
+typedef int64_t it3r_wide_t;
+#endif
+
+/* 0 as a wide value */
+IT3R_FOLD static it3r_wide_t it3r_wide0(void)
+{
+#if defined(__AVR__)
+    it3r_wide_t w;
+    w.hi = 0;
+    w.lo = 0u;
+    return w;
+#else
+    return 0;
+#endif
+}
+
+/*
+ * (hi, lo) += (or -=) t sign-extended, or the pair (th, tl): an add (subtract) with carry through the
+ * eight bytes in avr-gcc's asm (its C spends a 32-bit compare on the carry); C elsewhere.
+ */
+#if defined(__AVR_ARCH__)
+#define IT3R_W32(op, opc, hi, lo, t)                                                          \
+    __asm__("mov __tmp_reg__, %D[t]\n\tlsl __tmp_reg__\n\tsbc __tmp_reg__, __tmp_reg__\n\t"  \
+            op " %A[l], %A[t]\n\t" opc " %B[l], %B[t]\n\t" opc " %C[l], %C[t]\n\t"            \
+            opc " %D[l], %D[t]\n\t" opc " %A[h], __tmp_reg__\n\t" opc " %B[h], __tmp_reg__\n\t" \
+            opc " %C[h], __tmp_reg__\n\t" opc " %D[h], __tmp_reg__"                            \
+            : [h] "+r"(hi), [l] "+r"(lo) : [t] "r"(t))
+#define IT3R_W64(op, opc, hi, lo, th, tl)                                                     \
+    __asm__(op " %A[l], %A[b]\n\t" opc " %B[l], %B[b]\n\t" opc " %C[l], %C[b]\n\t"            \
+            opc " %D[l], %D[b]\n\t" opc " %A[h], %A[a]\n\t" opc " %B[h], %B[a]\n\t"             \
+            opc " %C[h], %C[a]\n\t" opc " %D[h], %D[a]"                                        \
+            : [h] "+r"(hi), [l] "+r"(lo) : [a] "r"(th), [b] "r"(tl))
+#endif
+
+/* *w += t */
+IT3R_FOLD static void it3r_wadd(it3r_wide_t *w, int32_t t)
+{
+#if defined(__AVR_ARCH__)
+    IT3R_W32("add", "adc", w->hi, w->lo, t);
+#elif defined(__AVR__)
+    uint32_t lo = w->lo + (uint32_t)t;
+    w->hi += (int32_t)(lo < w->lo) - (int32_t)(t < 0);
+    w->lo = lo;
+#else
+    *w += t;
+#endif
+}
+
+/* *w -= t */
+IT3R_FOLD static void it3r_wsub(it3r_wide_t *w, int32_t t)
+{
+#if defined(__AVR_ARCH__)
+    IT3R_W32("sub", "sbc", w->hi, w->lo, t);
+#elif defined(__AVR__)
+    uint32_t lo = w->lo - (uint32_t)t;
+    w->hi += (int32_t)(t < 0) - (int32_t)(w->lo < (uint32_t)t);
+    w->lo = lo;
+#else
+    *w -= t;
+#endif
+}
+
+/* (hi, lo) op= x 2^m, 1 <= m <= 7: x and its sign byte e shifted as 40 bits, then added (subtracted) */
+#define IT3R_W40(op, opc, hi, lo, x, m)                                                        \
+    do {                                                                                        \
+        uint32_t x_ = (uint32_t)(x);                                                            \
+        uint8_t e_, s_, k_ = (m);                                                               \
+        __asm__("mov %[e], %D[x]\n\tlsl %[e]\n\tsbc %[e], %[e]\n"                                \
+                "1:\tlsl %A[x]\n\trol %B[x]\n\trol %C[x]\n\trol %D[x]\n\trol %[e]\n\t"             \
+                "dec %[k]\n\tbrne 1b\n\tmov %[s], %[e]\n\tlsl %[s]\n\tsbc %[s], %[s]\n\t"           \
+                op " %A[l], %A[x]\n\t" opc " %B[l], %B[x]\n\t" opc " %C[l], %C[x]\n\t"              \
+                opc " %D[l], %D[x]\n\t" opc " %A[h], %[e]\n\t" opc " %B[h], %[s]\n\t"               \
+                opc " %C[h], %[s]\n\t" opc " %D[h], %[s]"                                        \
+                : [h] "+r"(hi), [l] "+r"(lo), [x] "+r"(x_), [e] "=&r"(e_), [s] "=&r"(s_), [k] "+d"(k_)); \
+    } while (0)
+
+/* *w += x 2^m (neg = 0) or -= (neg = 1), 1 <= m <= 31 */
+IT3R_FOLD static void it3r_wadd_shl(it3r_wide_t *w, int32_t x, uint8_t m, uint8_t neg)
+{
+#if defined(__AVR_ARCH__)
+    if (m < 8u) {
+        if (neg) {
+            IT3R_W40("sub", "sbc", w->hi, w->lo, x, m);
+        } else {
+            IT3R_W40("add", "adc", w->hi, w->lo, x, m);
+        }
+        return;
+    }
+#endif
+#if defined(__AVR__)
+    int32_t th = x >> (32u - m);
+    uint32_t tl = (uint32_t)x << m;
+#if defined(__AVR_ARCH__)
+    if (neg) {
+        IT3R_W64("sub", "sbc", w->hi, w->lo, th, tl);
+    } else {
+        IT3R_W64("add", "adc", w->hi, w->lo, th, tl);
+    }
+#else
+    uint32_t lo;
+    if (neg) {
+        lo = w->lo - tl;
+        w->hi = w->hi - th - (int32_t)(w->lo < tl);
+    } else {
+        lo = w->lo + tl;
+        w->hi = w->hi + th + (int32_t)(lo < tl);
+    }
+    w->lo = lo;
+#endif
+#else
+    int64_t t = (int64_t)x * ((int64_t)1 << m);
+    *w += neg ? -t : t;
+#endif
+}
+
+/* a b exactly (neg = 0) or -(a b) (neg = 1) */
+IT3R_FOLD static it3r_wide_t it3r_wmul(int32_t a, int32_t b, uint8_t neg)
+{
+#if defined(__AVR__)
+    it3r_wide_t w;
+    uint32_t hi, lo;
+#if defined(IT3R_UMUL32_ASM)
+    it3r_umul32((uint32_t)a, (uint32_t)b, &hi, &lo);
+#else
+    /* the unsigned product from four 16x16 ones */
+    uint16_t ah = (uint16_t)((uint32_t)a >> 16), al = (uint16_t)a, bh = (uint16_t)((uint32_t)b >> 16), bl = (uint16_t)b;
+    uint32_t ll = it3r_umul16(al, bl), lh = it3r_umul16(al, bh), hl = it3r_umul16(ah, bl);
+    uint32_t mid = (ll >> 16) + (lh & 0xFFFFu) + (hl & 0xFFFFu);                /* < 3 2^16 */
+    hi = it3r_umul16(ah, bh) + (lh >> 16) + (hl >> 16) + (mid >> 16);
+    lo = (mid << 16) | (ll & 0xFFFFu);
+#endif
+    if (a < 0) {                                     /* the signed product's high word */
+        hi -= (uint32_t)b;
+    }
+    if (b < 0) {
+        hi -= (uint32_t)a;
+    }
+    if (neg) {                                       /* -(hi 2^32 + lo) */
+        hi = ~hi + (uint32_t)(lo == 0u);
+        lo = 0u - lo;
+    }
+    w.hi = (int32_t)hi;
+    w.lo = lo;
+    return w;
+#else
+    int64_t p = (int64_t)a * b;
+    return neg ? -p : p;
+#endif
+}
+
+/*
+ * The top word of (h, l) 2^c, 1 <= c <= 31 (a constant: it folds): whole bytes moved, then the rest
+ * shifted through h and the next byte of l only, in avr-gcc's asm (its C shifts all eight bytes).
+ */
+#if defined(__AVR__)
+IT3R_FOLD static uint32_t it3r_top_shl(uint32_t h, uint32_t l, uint8_t c)
+{
+    uint8_t q = (uint8_t)(c >> 3), k = (uint8_t)(c & 7u);
+    uint8_t b = (uint8_t)(l >> (24u - 8u * q));
+    if (q > 0u) {
+        h = (h << (8u * q)) | (l >> (32u - 8u * q));
+    }
+    if (k > 0u) {
+#if defined(__AVR_ARCH__)
+        __asm__("1: lsl %[b]\n\trol %A[h]\n\trol %B[h]\n\trol %C[h]\n\trol %D[h]\n\tdec %[k]\n\tbrne 1b"
+                : [h] "+r"(h), [b] "+r"(b), [k] "+d"(k));
+#else
+        h = (h << k) | (uint32_t)(b >> (8u - k));
+#endif
+    }
+    return h;
+}
+#endif
+
+/*
+ * *r = w 2^-sh rounded half up, 1 <= sh <= 62, saturated to int32; returns whether it saturated.
+ * Inline: sh is a constant at every call, its shifts and bounds fold.
+ */
+IT3R_FOLD static uint8_t it3r_wround(it3r_wide_t w, uint8_t sh, int32_t *r)
+{
+#if defined(__AVR__)
+    int32_t hi = w.hi;
+    uint32_t lo = w.lo;
+    if (sh > 32u) {                              /* |w| < 2^62: |w 2^-sh| < 2^30 */
+        *r = (hi + ((int32_t)1 << (sh - 33u))) >> (sh - 32u);
+        return 0;
+    }
+    lo += (uint32_t)1 << (sh - 1u);
+    hi += (int32_t)(lo < (uint32_t)1 << (sh - 1u));
+    if (sh == 32u) {
+        *r = hi;
+        return 0;
+    }
+    /* the result fits iff w + 2^(sh-1) is in [-2^(31+sh), 2^(31+sh)), i.e. hi in [-2^(sh-1), 2^(sh-1)) */
+    if (hi >= -((int32_t)1 << (sh - 1u)) && hi < ((int32_t)1 << (sh - 1u))) {
+        *r = (int32_t)it3r_top_shl((uint32_t)hi, lo, (uint8_t)(32u - sh));
+        return 0;
+    }
+    *r = hi < 0 ? (int32_t)IT3R_I32_MIN : (int32_t)IT3R_I32_MAX;
+    return 1;
+#else
+    int64_t v = (w + ((int64_t)1 << (sh - 1))) >> sh;
+    *r = v > IT3R_I32_MAX ? (int32_t)IT3R_I32_MAX : (v < IT3R_I32_MIN ? (int32_t)IT3R_I32_MIN : (int32_t)v);
+    return (uint8_t)(v > IT3R_I32_MAX || v < IT3R_I32_MIN);
+#endif
+}
+
+/* *r = w 2^m, 0 <= m <= 31, saturated to int32; returns whether it saturated */
+IT3R_FOLD static uint8_t it3r_wround_shl(it3r_wide_t w, uint8_t m, int32_t *r)
+{
+#if defined(__AVR__)
+    int32_t v = (int32_t)w.lo;
+    if (w.hi == (v >> 31) && v <= (int32_t)2147483647 >> m && v >= ((int32_t)-2147483647 - 1) >> m) {
+        *r = (int32_t)((uint32_t)v << m);
+        return 0;
+    }
+    *r = w.hi < 0 ? (int32_t)IT3R_I32_MIN : (int32_t)IT3R_I32_MAX;   /* w 2^m beyond int32: by its sign */
+    return 1;
+#else
+    int64_t v = w * ((int64_t)1 << m);
+    *r = v > IT3R_I32_MAX ? (int32_t)IT3R_I32_MAX : (v < IT3R_I32_MIN ? (int32_t)IT3R_I32_MIN : (int32_t)v);
+    return (uint8_t)(v > IT3R_I32_MAX || v < IT3R_I32_MIN);
+#endif
+}
+
+/* w 2^-sh rounded (sh >= 1) or w 2^-sh, sh <= 0, saturated to int32 (counted) */
+IT3R_FOLD static int32_t it3r_wsat(it3r_wide_t w, int8_t sh, it3r_state_t *s)
+{
+    int32_t r;
+    if (sh > 0 ? it3r_wround(w, (uint8_t)sh, &r) : it3r_wround_shl(w, (uint8_t)-sh, &r)) {
+        s->overflow_count++;
+    }
+    return r;
+}
+
+/* w 2^-sh rounded, clamped to [lo, hi] by design (not counted) */
+IT3R_FOLD static int32_t it3r_wclamp(it3r_wide_t w, int8_t sh, int32_t lo, int32_t hi)
+{
+    int32_t r;
+    (void)(sh > 0 ? it3r_wround(w, (uint8_t)sh, &r) : it3r_wround_shl(w, (uint8_t)-sh, &r));
+    return r < lo ? lo : (r > hi ? hi : r);
 }
 
 /* a b 2^-32 from the three upper 16x16 products: floor(a b 2^-32) or up to 2 less */

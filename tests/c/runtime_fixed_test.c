@@ -669,6 +669,93 @@ static void test_tanh(void)
 
 /* ---- 48-bit accumulators -------------------------------------------------------------------- */
 
+/* ---- wide (64-bit) intermediates ------------------------------------------------------------ */
+
+static int64_t wide_value(it3r_wide_t w)
+{
+#if defined(__AVR__)
+    return (int64_t)(((uint64_t)(uint32_t)w.hi << 32) | w.lo);
+#else
+    return w;
+#endif
+}
+
+/* w 2^-sh rounded half up (sh >= 1) or w 2^-sh (sh <= 0), saturated: the int64 form the wide one replaces */
+static int32_t wide_want(int64_t w, int8_t sh, uint8_t *over)
+{
+    int64_t v = sh > 0 ? (w + ((int64_t)1 << (sh - 1))) >> sh : w * ((int64_t)1 << -sh);
+    *over = (uint8_t)(v > IT3R_I32_MAX || v < IT3R_I32_MIN);
+    return v > IT3R_I32_MAX ? (int32_t)IT3R_I32_MAX : (v < IT3R_I32_MIN ? (int32_t)IT3R_I32_MIN : (int32_t)v);
+}
+
+static void check_wsat(it3r_wide_t w, int8_t sh, int32_t got, uint32_t counted)
+{
+    uint8_t over;
+    int32_t want = wide_want(wide_value(w), sh, &over);
+    mix((uint32_t)got);
+    check(got == want && counted == over, "rounded, saturated, counted", wide_value(w), sh, got, want);
+}
+
+/* the shifts as constants, as the generated C passes them (the inline forms fold them) */
+#define WSAT(w, sh)                                                      \
+    do {                                                                 \
+        it3r_state_t s_ = {0};                                           \
+        int32_t r_ = it3r_wsat((w), (sh), &s_);                           \
+        check_wsat((w), (sh), r_, s_.overflow_count);                    \
+    } while (0)
+
+static void case_wmul(uint32_t a, uint32_t b)
+{
+    uint8_t neg = (uint8_t)((a ^ b) >> 7 & 1u);
+    it3r_wide_t w = it3r_wmul((int32_t)a, (int32_t)b, neg);
+    int64_t p = (int64_t)(int32_t)a * (int32_t)b, want = neg ? -p : p;
+    mix64(wide_value(w));
+    check(wide_value(w) == want, "exact", (int32_t)a, (int32_t)b, wide_value(w), want);
+    WSAT(w, 1);
+    WSAT(w, 7);
+    WSAT(w, 20);
+    WSAT(w, 28);
+    WSAT(w, 29);
+    WSAT(w, 30);
+    WSAT(w, 31);
+    WSAT(w, 32);
+    WSAT(w, 34);
+    WSAT(w, 39);
+    WSAT(w, 62);
+    {
+        int32_t got = it3r_wclamp(w, 28, -2013265920, 2013265920), lo = -2013265920, hi = 2013265920;
+        uint8_t over;
+        int32_t r = wide_want(want, 28, &over);
+        r = r < lo ? lo : (r > hi ? hi : r);
+        mix((uint32_t)got);
+        check(got == r, "rounded, clamped", (int32_t)a, (int32_t)b, got, r);
+    }
+}
+
+/* sums of terms +-t, +-t 2^m in the wide accumulator, rounded or shifted into int32 */
+static void case_wsum(uint32_t a, uint32_t b)
+{
+    it3r_wide_t w = it3r_wide0();
+    int64_t want = 0;
+    it3r_wadd(&w, (int32_t)a);
+    it3r_wsub(&w, (int32_t)b);
+    want += (int64_t)(int32_t)a - (int32_t)b;
+    check(wide_value(w) == want, "a - b exact", (int32_t)a, (int32_t)b, wide_value(w), want);
+    WSAT(w, 0);
+    WSAT(w, -1);
+    WSAT(w, -7);
+    it3r_wadd_shl(&w, (int32_t)a, 7u, 0u);
+    it3r_wadd_shl(&w, (int32_t)b, 11u, 1u);
+    it3r_wadd_shl(&w, (int32_t)(a ^ b), 2u, 0u);
+    it3r_wadd_shl(&w, (int32_t)b, 1u, 0u);
+    want += (int64_t)(int32_t)a * 128 - (int64_t)(int32_t)b * 2048 + (int64_t)(int32_t)(a ^ b) * 4 + (int64_t)(int32_t)b * 2;
+    mix64(wide_value(w));
+    check(wide_value(w) == want, "a 2^7 - b 2^11 + (a ^ b) 2^2 + b 2 exact", (int32_t)a, (int32_t)b, wide_value(w), want);
+    WSAT(w, 0);
+    WSAT(w, -5);
+    WSAT(w, 3);
+}
+
 static void case_acc(uint32_t a, uint32_t b)
 {
     int32_t hi = (int32_t)a, hi2 = 0;
@@ -747,6 +834,8 @@ int main(void)
     test_recip();
     test_tanh();
     run("acc", sweep32x16, case_acc);
+    run("wmul", sweep32x32, case_wmul);
+    run("wsum", sweep32x32, case_wsum);
     printf("checks %lu failures %lu\n", (unsigned long)n_checks, (unsigned long)n_failures);
 #if defined(__AVR_ARCH__)
     halt();
