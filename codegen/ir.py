@@ -303,6 +303,12 @@ Op = Union[LinComb, Mul, MulClamp, Abs, AddConst, Clamp, Recip, Tanh, Load, Stor
 # ---------------------------------------------------------------- the plan
 
 
+# The stages of the step a profiler attributes its lines to (a `/* stage: KEY */` comment before each group
+# in the C): e1, e~1, x̂; the FLS inputs and calls; theta updates and gains (36); the compensator (56);
+# the control law (23); the bound estimates (38); the observer (27).
+STAGES = ("errors", "memberships", "theta_zeta_36", "compensator", "control_law", "bounds_38", "observer")
+
+
 @dataclass(frozen=True)
 class ChannelPlan:
     index: int
@@ -317,6 +323,7 @@ class ChannelPlan:
     ehat_frac: tuple[int, ...]
     u_frac: int
     safe_u: float                   # the control on a fault: 0 within the control limits
+    stages: tuple[str, ...] = ()    # the stage (STAGES) of each of ops; pre_ops are "errors"
 
 
 @dataclass(frozen=True)

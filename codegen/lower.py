@@ -83,6 +83,8 @@ class _ChannelBuilder:
         self.key = self.cfg.key
         self.signals: dict[str, Signal] = {}
         self.ops: list = []
+        self.stage = "errors"               # the profiler's stage of the operations added next (ir.STAGES)
+        self.stages: list[str] = []
         self.unranged: list[str] = []      # signals with neither a declared nor a measured or given range
 
     # -- formats and operations --------------------------------------------
@@ -111,6 +113,7 @@ class _ChannelBuilder:
 
     def _add(self, op) -> None:
         self.ops.append(op)
+        self.stages.append("memberships" if isinstance(op, FLSEval) else self.stage)
         if op.out is not None:
             self._record(op.out)
 
@@ -198,7 +201,7 @@ class _ChannelBuilder:
                                 "e~1 = e1 - ê1, measurable output error (27)")
         self.xhat = {j: self.lincomb(self.fmt(f"xhat{j}"), [(1.0, self.ehat[j]), (1.0, self.refs[j])],
                                      f"x̂{j + 1} = ê{j + 1} + r^({j}) (2)") for j in sorted(read_states)}
-        self.pre_ops, self.ops = self.ops, []
+        self.pre_ops, self.ops, self.stages = self.ops, [], []
 
     def _dead_zone(self, s_abs: Signal, width: float) -> Signal:
         """The robust law's |s| of (38), |s| - min(|s|, width) (controller.dead_zone); |s| itself for width 0.
@@ -220,6 +223,7 @@ class _ChannelBuilder:
         u_lo, u_hi = cfg.u_range
 
         # surrogate s = kappa e~1 of e~^T Po Pi (docs/design.md)
+        self.stage = "compensator"
         s_fmt = self.fmt("s")
         s = self.lincomb(s_fmt, [(des.surrogate_gain, etilde1, "kappa")],
                          f"s = {des.surrogate_gain:.6g} e~1, surrogate of e~^T Po Pi")
@@ -234,10 +238,12 @@ class _ChannelBuilder:
                 self.fmt("gain_theta_a", declared=ts * rates.gamma_theta_a * s.range), theta_frac,
                 f"{self.key}.adaptation.gamma_theta_a")
         fls_a = self._fls(approx_a, "a", channels, "fused" if gain_theta_a_fmt else "none", shift_a)
+        self.stage = "theta_zeta_36"
         gain_theta_a = None
         if gain_theta_a_fmt is not None:
             gain_theta_a = self.lincomb(gain_theta_a_fmt, [(ts * rates.gamma_theta_a, s, "ts gamma_theta_a")],
                                         "ts gamma_theta_a s (36)")
+        self.stage = "control_law"          # b̂ >= b_min, after the evaluations ("memberships")
         self._add(FLSEval(fls_a, gain_theta_a, "â = theta_a . zeta_a (18), theta_a update (36)"))
         fls_b = b_hat = None
         if approx_b is not None:
@@ -254,6 +260,7 @@ class _ChannelBuilder:
                                lo=lo, hi=hi)
 
         # compensator (56), with the previous control u⁻ in place of u (errata (40))
+        self.stage = "compensator"
         accs = {}
         for name, initial, high in (("Ja", ad.Ja0, ad.J_max), ("Jb", ad.Jb0, ad.J_max),
                                     ("delta", ad.delta0, ad.delta_max)):
@@ -286,6 +293,7 @@ class _ChannelBuilder:
         u_s = self.mul(self.fmt("u_s"), tanh_s, brace, "u_s = -tanh(s / w) {..} (56)", negate=True)
 
         # control law (23)
+        self.stage = "control_law"
         terms = [(-1.0, fls_a.out), (1.0, self.refs[n]), (1.0, u_s)]
         terms += [(-float(k), e, f"-Kc[{j}]") for j, (k, e) in enumerate(zip(des.Kc, ehat))]
         numerator = self.lincomb(self.fmt("numerator"), terms, "-â + r^(n) - Kc^T ê + u_s (23)")
@@ -309,6 +317,7 @@ class _ChannelBuilder:
                                f"u = {neg}(..) / ({mag} + eps), control limits (23)"))
 
         # adaptive laws (36), (38): the theta_b update needs u
+        self.stage = "theta_zeta_36"
         if fls_b is not None and fls_b.update != "none":
             gain_theta_b_s = self.lincomb(self.fmt("gain_theta_b_s", declared=ts * rates.gamma_theta_b * s.range),
                               [(ts * rates.gamma_theta_b, s, "ts gamma_theta_b")], "ts gamma_theta_b s")
@@ -317,6 +326,7 @@ class _ChannelBuilder:
         laws = [(name, rate) for name, rate in (("Ja", rates.gamma_Ja), ("Jb", rates.gamma_Jb),
                                                 ("delta", rates.gamma_delta))
                 if rate > 0 and (name != "Jb" or uses_jb)]
+        self.stage = "bounds_38"
         s_abs = self.signals.get("s_abs")           # formed for the cross term, or here if a law (38) runs
         if s_abs is None and laws:
             s_abs = self.unary(Abs, self.fmt("s_abs", declared=s.range), s, "|s|")
@@ -347,6 +357,7 @@ class _ChannelBuilder:
                              f"{name} += ts gamma |s|{' |u|' if extra else ''}, kept in [0, {acc.high:g}] (38)"))
 
         # observer (27), exact ZOH: ê <- Ad ê + Bd e1, in increment form ê + ((Ad - I) ê + Bd e1)
+        self.stage = "observer"
         ehat_next = []
         for j in range(n):
             next_fmt = replace(self.fmt(f"ehat{j}"), name=f"c{c}_ehat{j}_next", c_name=f"v_c{c}_ehat{j}_next")
@@ -362,7 +373,7 @@ class _ChannelBuilder:
         self._add(Store(((f"s->u[{c}]", u),), "u⁻ of the next period"))
         return ChannelPlan(c, cfg.name, n, self.ref_offset, frozen_mapping(self.signals), tuple(self.pre_ops),
                            tuple(self.ops), tuple(f for f in (fls_a, fls_b) if f is not None), frozen_mapping(accs),
-                           tuple(e.frac for e in ehat), u.frac, min(max(0.0, u_lo), u_hi))
+                           tuple(e.frac for e in ehat), u.frac, min(max(0.0, u_lo), u_hi), tuple(self.stages))
 
     def _recip(self, f: _Format, x: Signal, comment: str) -> Signal:
         out = f.signal(bounds.reciprocal_error(f.range, 2.0 ** -f.frac))

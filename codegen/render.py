@@ -83,7 +83,7 @@ def _channel_context(plan: Plan, ch) -> dict:
             local_names.append(op.out.c_name)
     safe = q_literal(ch.safe_u, ch.u_frac) if plan.fixed else emit.flit(ch.safe_u)
     return {"index": ch.index, "name": ch.name, "n": ch.n, "ref_offset": ch.ref_offset, "signals": ch.signals,
-            "pre_ops": ch.pre_ops, "ops": ch.ops, "fls": ch.fls, "locals": local_names, "u_frac": ch.u_frac,
+            "pre_ops": ch.pre_ops, "ops": ch.ops, "stages": ch.stages, "fls": ch.fls, "locals": local_names, "u_frac": ch.u_frac,
             "safe_u": ch.safe_u, "safe_u_literal": safe}
 
 

@@ -137,13 +137,12 @@ def test_updates_below_one_lsb_accumulate(minimal):
     np.testing.assert_allclose(moved_c, moved_ref, rtol=0, atol=0.02 * np.max(np.abs(moved_ref)))
 
 
-@pytest.fixture(scope="module")
-def example2_bench_image(tmp_path_factory):
-    """Example 2's fixed-point sparse ATmega328P BENCH image (50 recorded closed-loop steps)."""
+def _avr_bench_image(tmp_path_factory, name: str):
+    """An example's fixed-point sparse ATmega328P BENCH image (50 recorded closed-loop steps)."""
     from codegen.firmware import TARGETS, bench_inputs, glue_files, make
     from codegen.simulate import record_measurements
     tmp = tmp_path_factory.mktemp("bench-atmega328p")
-    cfg = load_config(EXAMPLES / "flexible_joint.toml")
+    cfg = load_config(EXAMPLES / f"{name}.toml")
     scenario = build_scenario(cfg)
     plan = build_plan(scenario.controller, closed_loop_ranges(scenario), "ctl", "fixed")
     files = render(plan)
@@ -151,6 +150,45 @@ def example2_bench_image(tmp_path_factory):
     recorded = record_measurements(build_scenario(cfg, duration=2.0))[1]
     write_directory({**files, **glue_files(layout, bench_inputs(recorded, layout, 50))}, tmp / "gen")
     return make(tmp / "gen", tmp / "build", TARGETS["atmega328p"], bench=True)
+
+
+@pytest.fixture(scope="module")
+def example2_bench_image(tmp_path_factory):
+    return _avr_bench_image(tmp_path_factory, "flexible_joint")
+
+
+def _reachable_calls(elf, root: str) -> set[str]:
+    """The functions a function of an AVR image calls, directly or not (from its disassembly)."""
+    import re
+    text = subprocess.run(["avr-objdump", "-d", str(elf)], capture_output=True, text=True, check=True).stdout
+    calls: dict[str, set[str]] = {}
+    current = None
+    for line in text.splitlines():
+        if m := re.match(r"[0-9a-f]+ <([^>]+)>:", line):
+            current = calls.setdefault(m.group(1), set())
+        elif current is not None and (m := re.search(r"\b(?:r?call|r?jmp)\s.*<([^>+]+)(?:\+0x[0-9a-f]+)?>", line)):
+            current.add(m.group(1))
+    seen, todo = set(), [root]
+    while todo:
+        f = todo.pop()
+        for g in calls.get(f, ()):
+            if g not in seen:
+                seen.add(g)
+                todo.append(g)
+    return seen - {root}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["patrol_robot", "flexible_joint"])
+def test_avr_step_has_no_64_bit_arithmetic(name, tmp_path_factory):
+    """No int64 on the AVR: nothing the step reaches calls one of libgcc's 64-bit routines (__muldi3,
+    __mulsidi3, __ashldi3, __ashrdi3, __lshrdi3, __adddi3, __subdi3, __negdi2, __cmpdi2, ...), hundreds
+    of cycles each; the 64-bit intermediates are pairs of int32 words there (ctl_wide_t)."""
+    import re
+    elf = _avr_bench_image(tmp_path_factory, name)
+    reached = _reachable_calls(elf, "ctl_step")
+    assert any(f.startswith("ctl_fls_") for f in reached)          # the call graph is read
+    assert not {f for f in reached if re.fullmatch(r"__\w*di\d\w*", f)}
 
 
 @pytest.mark.slow
@@ -206,3 +244,20 @@ int main(void)
     subprocess.run(["gcc", "-std=c99", "-O1", "-fsanitize=undefined", "-fno-sanitize-recover", str(tmp_path / "shift.c"),
                     "-o", str(exe)], check=True)
     assert subprocess.run([str(exe)]).returncode == 0
+
+
+def test_step_stage_markers(tmp_path):
+    """ctl_step labels its groups of statements with `/* stage: KEY */` for the profiler (codegen.ir.STAGES),
+    in the order of the step: Example 1 has every stage, the FLS evaluations (with their inputs) in one group."""
+    import re
+    from codegen.ir import STAGES
+    cfg = load_config(EXAMPLES / "patrol_robot.toml")
+    _generate(tmp_path, cfg, build_scenario(cfg, duration=0.05), "ctl")
+    text = (tmp_path / "gen" / "ctl_controller.c").read_text()
+    step = text[text.index("void ctl_step("):text.index("void ctl_safe_output(")]
+    keys = re.findall(r"^    /\* stage: (\w+) \*/$", step, re.M)
+    assert keys == ["errors", "compensator", "theta_zeta_36", "memberships", "control_law", "compensator",
+                    "control_law", "theta_zeta_36", "bounds_38", "observer"]
+    assert set(keys) == set(STAGES)
+    memberships = step[step.index("/* stage: memberships */"):step.index("/* stage: control_law */")]
+    assert memberships.count("ctl_fls_c0_") == 2
