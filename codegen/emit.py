@@ -155,6 +155,17 @@ def _clamped(t: Target, value: str, lo: float, hi: float, frac: int) -> str:
 I32_LO, I32_HI = -2 ** 31, 2 ** 31 - 1
 
 
+def _wide_shift_ok(shift: int) -> bool:
+    """Whether the runtime's ctl_wsat / ctl_wclamp take the shift (-31 .. 62); a plan beyond it (a shift
+    that leaves nothing or saturates every non-zero value) gets the int64 form."""
+    return -31 <= shift <= 62
+
+
+def _clamp64(t: Target, value: str, lo: float, hi: float, frac: int) -> str:
+    """The int64 expression value (format frac) clamped to [lo, hi]."""
+    return f"(int32_t){t.prefix}_clamp64({value}, (int64_t){q_literal(lo, frac)}, (int64_t){q_literal(hi, frac)})"
+
+
 def _clamp_bounds(lo: float, hi: float, frac: int) -> tuple[int, int]:
     """[lo, hi] in format frac: inside int32 (the clamped signal's format holds its clamp)."""
     qlo, qhi = q_literal(lo, frac), q_literal(hi, frac)
@@ -238,7 +249,8 @@ def _lincomb(op: ir.LinComb, t: Target) -> str:
         return f"    /* {op.comment} */\n    {o.c_name} = {value};\n"
     if _lincomb_fits_i32(op):
         return _lincomb32(op, t)
-    assert -31 <= op.shift <= 62 and all(isinstance(term, ir.ProductTerm) or term.shift >= -31 for term in op.terms)
+    if not (_wide_shift_ok(op.shift) and all(isinstance(term, ir.ProductTerm) or term.shift >= -31 for term in op.terms)):
+        return _lincomb64(op, t)
     lines = [f"    /* {op.comment} */", "    {", f"        {p}_wide_t acc = {p}_wide0();   /* 64 bits: int32 words on AVR */"]
     for term in op.terms:
         neg, value, note = _lincomb_term(term, p)
@@ -258,12 +270,31 @@ def _lincomb(op: ir.LinComb, t: Target) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _lincomb64(op: ir.LinComb, t: Target) -> str:
+    """A linear combination in an int64_t accumulator (shifts beyond the wide helpers' range)."""
+    o, p = op.out, t.prefix
+    lines = [f"    /* {op.comment} */", "    {", "        int64_t acc = 0;"]
+    for term in op.terms:
+        neg, value, note = _lincomb_term(term, p)
+        if isinstance(term, ir.ShiftTerm) and term.shift <= 0:
+            value = shift_round(f"(int64_t){value}", term.shift)
+        lines.append(f"        acc {'-' if neg else '+'}= {value};{note}")
+    value = shift_round("acc", op.shift)
+    if op.clamp:
+        lines.append(f"        {o.c_name} = {_clamp64(t, value, *op.clamp, o.frac)};")
+    else:
+        lines.append(f"        {o.c_name} = {p}_sat({value}, s);")
+    lines.append("    }")
+    return "\n".join(lines) + "\n"
+
+
 def _mul(op: ir.Mul, t: Target) -> str:
     o, a, b = op.out.c_name, op.a.c_name, op.b.c_name
     sign = "-" if op.negate else ""
     if not t.fixed:
         return f"    {o} = {sign}{a} * {b};   /* {op.comment} */\n"
-    assert -31 <= op.shift <= 62
+    if not _wide_shift_ok(op.shift):
+        return f"    {o} = {t.prefix}_sat({shift_round(f'{sign}(int64_t){a} * {b}', op.shift)}, s);   /* {op.comment} */\n"
     return (f"    {o} = {t.prefix}_wsat({t.prefix}_wmul({a}, {b}, {int(op.negate)}u), {op.shift}, s);   "
             f"/* {op.comment} */\n")
 
@@ -273,7 +304,9 @@ def _mul_clamp(op: ir.MulClamp, t: Target) -> str:
     sign = "-" if op.negate else ""
     if not t.fixed:
         return f"    /* {op.comment} */\n    {o.c_name} = {_clamped(t, f'{sign}{a} * {b}', op.lo, op.hi, o.frac)};\n"
-    assert -31 <= op.shift <= 62
+    if not _wide_shift_ok(op.shift):
+        product = _clamp64(t, shift_round(f"{sign}(int64_t){a} * {b}", op.shift), op.lo, op.hi, o.frac)
+        return f"    /* {op.comment} */\n    {o.c_name} = {product};\n"
     qlo, qhi = _clamp_bounds(op.lo, op.hi, o.frac)
     product = f"{t.prefix}_wmul({a}, {b}, {int(op.negate)}u)"
     return (f"    /* {op.comment} */\n    {o.c_name} = {t.prefix}_wclamp({product}, {op.shift}, {qlo}, {qhi});   "

@@ -175,7 +175,7 @@ Term = Union[ProductTerm, ShiftTerm]
 
 @dataclass(frozen=True)
 class LinComb:
-    """out = sum(coef x) in one int64 accumulator of format acc_frac, rounded once into out
+    """out = sum(coef x) in one 64-bit accumulator of format acc_frac, rounded once into out
     and saturated (counted), or clamped to ``clamp`` by design (not counted)."""
     out: Signal
     terms: tuple[Term, ...]
@@ -187,7 +187,7 @@ class LinComb:
 
 @dataclass(frozen=True)
 class Mul:
-    """out = (+-) a b, the int64 product shifted (rounded) into out, saturated."""
+    """out = (+-) a b, the 64-bit product shifted (rounded) into out, saturated."""
     out: Signal
     a: Signal
     b: Signal

@@ -12,11 +12,13 @@ worst-case error comes from :mod:`codegen.bounds`.
 
 Arithmetic conventions (docs/fixed-point.md):
 
-* products of two signals are formed in ``int64_t``, shifted with
-  round-half-up and saturated to ``int32_t`` (counted in ``overflow_count``);
+* products of two signals are formed in 64 bits (``<prefix>_wide_t``: int64_t,
+  or two int32 words on AVR), shifted with round-half-up and saturated to
+  ``int32_t`` (counted in ``overflow_count``);
 * a linear combination adds the high words of 32x32-bit products (a
-  constant with 30-31 significant bits times a signal) in one ``int64_t``
-  accumulator, the coarsest of their formats, then rounds and saturates once;
+  constant with 30-31 significant bits times a signal) in one 64-bit
+  accumulator (int32 where it provably fits), the coarsest of their formats,
+  then rounds and saturates once;
 * the adaptive quantities are 48-bit accumulators (``int32_t`` high word
   with one bit of headroom, ``uint16_t`` low word with 16 more fractional
   bits), so an update below the high word's LSB is accumulated, not lost;
@@ -123,7 +125,7 @@ class _ChannelBuilder:
 
     def lincomb(self, f: _Format, terms: list[tuple], comment: str,
                 clamp: tuple[float, float] | None = None) -> Signal:
-        """sum(coef x) in one int64 accumulator, saturated into f (or clamped to ``clamp``, not counted).
+        """sum(coef x) in one 64-bit accumulator, saturated into f (or clamped to ``clamp``, not counted).
 
         A term is (coef, x) or (coef, x, name of the coefficient), e.g. "Kc[0]":
         the C names it beside its value.
