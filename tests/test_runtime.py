@@ -156,9 +156,12 @@ def test_avr_products_give_the_portable_results(fixed_portable, fixed_avr_forms)
 
 
 @pytest.mark.emulator
-def test_fixed_runtime_in_simavr(build, fixed_thin):
-    """On the ATmega328P itself (simavr: 16-bit int, avr-gcc's products, tables in flash): the host's results."""
-    elf = compile_c(FIXED_TEST, build / "fixed_avr.elf", cc=CROSS["avr"], flags=[f"-DTHIN={SIMAVR_THIN}"])
+@pytest.mark.parametrize("small", [False, True], ids=["fast", "small_code"])
+def test_fixed_runtime_in_simavr(build, fixed_thin, small):
+    """On the ATmega328P itself (simavr: 16-bit int, avr-gcc's products, tables in flash): the host's results,
+    also in the small image (IT3R_SMALL_CODE: the helpers not inlined, their shifts not constants)."""
+    elf = compile_c(FIXED_TEST, build / f"fixed_avr_{int(small)}.elf", cc=CROSS["avr"],
+                    flags=[f"-DTHIN={SIMAVR_THIN}", *(["-DIT3R_SMALL_CODE"] if small else [])])
     result = parse(emulators.run_simavr(elf, timeout_s=120))
     host = fixed_thin[1]
     assert result.sums.keys() - host.sums.keys() == {"mul_ss"}
