@@ -390,13 +390,10 @@ def _fls_eval(op: ir.FLSEval, t: Target) -> str:
     f, p = op.fls, t.prefix
     work = t.fixed and t.sparse
     lines = [f"    /* {op.comment}: {f.label} */", "    {", f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];"]
-    if work:
-        lines.append(f"        {p}_{f.name}_work_t w;                 "
-                     "/* in the step's frame: the firmware's stack check counts it */")
     for i, inp in enumerate(f.inputs):
         lines += _fls_input(i, inp, t)
     args = (f", z_{f.name}, z_{f.name}_idx" if f.store_zeta else f", {op.gain.c_name}" if op.gain is not None else "")
-    lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, x{args}{', &w' if work else ''});")
+    lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, x{args}{f', &{p}_fls_work.{f.name}' if work else ''});")
     lines.append("    }")
     return "\n".join(lines) + "\n\n"
 
