@@ -134,7 +134,6 @@ def test_fixed_runtime(fixed_portable):
     assert status == 0
     assert 0.0 < float(result.worst["tanh |error|"]) <= c_runtime.TANH_ERROR_BOUND
     assert result.worst["mulhi3 floor - result"] == "2"           # the documented "up to 2 less" is reached
-    assert "mul_ss" not in result.sums                            # AVR only
 
 
 def test_reciprocal_relative_error(fixed_portable):
@@ -147,10 +146,9 @@ def test_reciprocal_relative_error(fixed_portable):
 
 
 def test_avr_products_give_the_portable_results(fixed_portable, fixed_avr_forms):
-    """The #if defined(__AVR__) forms of the products (and mul_ss) on the host: bit-identical results."""
+    """The #if defined(__AVR__) forms of the products on the host: bit-identical results."""
     portable, avr = fixed_portable[1], fixed_avr_forms[1]
-    assert "mul_ss" in avr.sums
-    assert {k: v for k, v in avr.sums.items() if k != "mul_ss"} == portable.sums
+    assert avr.sums == portable.sums
     assert avr.failures == portable.failures
     assert fixed_avr_forms[0] == fixed_portable[0]
 
@@ -164,8 +162,7 @@ def test_fixed_runtime_in_simavr(build, fixed_thin, small):
                     flags=[f"-DTHIN={SIMAVR_THIN}", *(["-DIT3R_SMALL_CODE"] if small else [])])
     result = parse(emulators.run_simavr(elf, timeout_s=120))
     host = fixed_thin[1]
-    assert result.sums.keys() - host.sums.keys() == {"mul_ss"}
-    assert {k: v for k, v in result.sums.items() if k != "mul_ss"} == host.sums
+    assert result.sums == host.sums
     assert result.failures == host.failures
 
 

@@ -181,7 +181,7 @@ __attribute__((always_inline)) static inline void it3r_umul32(uint32_t a, uint32
 #endif
 
 /*
- * 16x16->32-bit products with a signed operand. On AVR they are formed from
+ * The 16x16->32-bit product with a signed operand. On AVR it is formed from
  * the unsigned product and a correction: libgcc's signed routines
  * (__mulhisi3, __usmulhisi3) end in a skip over `ret` on which
  * qemu-system-avr 7.2 loops forever (docs/fixed-point.md, "Products").
@@ -198,20 +198,6 @@ IT3R_AVR_INLINE static int32_t it3r_mul_su(int16_t a, uint16_t b)
     return (int32_t)a * (int32_t)b;
 #endif
 }
-
-#if defined(__AVR__)
-IT3R_AVR_INLINE static int32_t it3r_mul_ss(int16_t a, int16_t b)
-{
-    uint32_t r = it3r_umul16((uint16_t)a, (uint16_t)b);
-    if (a < 0) {
-        r -= (uint32_t)(uint16_t)b << 16;
-    }
-    if (b < 0) {
-        r -= (uint32_t)(uint16_t)a << 16;
-    }
-    return (int32_t)r;
-}
-#endif
 
 /*
  * The stages of an FLS evaluation stay separate functions with small stack
@@ -285,40 +271,16 @@ IT3R_AVR_INLINE static uint32_t it3r_mulhi(uint32_t a, uint32_t b)
 #endif
 }
 
-/* floor(a b 2^-32), a and b signed */
-static int32_t it3r_mulhi_s(int32_t a, int32_t b)
-{
-#if defined(IT3R_UMUL32_ASM)
-    uint32_t hi, lo;                                  /* the unsigned product, its high word corrected */
-    it3r_umul32((uint32_t)a, (uint32_t)b, &hi, &lo);
-    if (a < 0) {
-        hi -= (uint32_t)b;
-    }
-    if (b < 0) {
-        hi -= (uint32_t)a;
-    }
-    return (int32_t)hi;
-#elif defined(__AVR__)
-    /* from four 16x16 products (Hacker's Delight 8-2): no partial sum overflows */
-    int16_t ah = (int16_t)(a >> 16), bh = (int16_t)(b >> 16);
-    uint16_t al = (uint16_t)a, bl = (uint16_t)b;
-    int32_t t;
-    IT3R_HALF(ah);
-    IT3R_HALF(al);
-    IT3R_HALF(bh);
-    IT3R_HALF(bl);
-    t = it3r_mul_su(ah, bl) + (int32_t)(it3r_umul16(al, bl) >> 16);
-    return it3r_mul_ss(ah, bh) + (t >> 16) + ((it3r_mul_su(bh, al) + (int32_t)(t & 0xFFFF)) >> 16);
-#else
-    return (int32_t)(((int64_t)a * b) >> 32);
-#endif
-}
-
-/* floor(x k 2^-32) for a signal x and a constant k >= 0: floor(x_u k 2^-32) - k [x < 0] on AVR */
+/*
+ * floor(x k 2^-32) for a signal x and a constant k >= 0: floor(x_u k 2^-32) - k [x < 0] on AVR,
+ * from two 16x16 products where a half of k is 0 (the tests fold): floor(floor(x_u k 2^-16) 2^-16)
+ */
 IT3R_AVR_INLINE static int32_t it3r_mulhi_xk(int32_t x, uint32_t k)
 {
 #if defined(__AVR__)
-    uint32_t r = it3r_mulhi((uint32_t)x, k);
+    uint32_t r = (k & 0xFFFFu) == 0u ? it3r_mulu32x16((uint32_t)x, (uint16_t)(k >> 16))
+               : (k >> 16) == 0u     ? it3r_mulu32x16((uint32_t)x, (uint16_t)k) >> 16
+                                     : it3r_mulhi((uint32_t)x, k);
     if (x < 0) {
         r -= k;
     }
@@ -768,10 +730,10 @@ static IT3R_ROM int32_t it3r_tanh_slope[129] = {
 39, 34, 30,
 };
 
-/* v t 2^-31 for t in Q0.31 */
+/* v t 2^-31 for t in Q0.31, t >= 0 */
 static int32_t it3r_mult(int32_t v, int32_t t)
 {
-    return it3r_mulhi_s(v, t) * 2;
+    return it3r_mulhi_xk(v, (uint32_t)t) * 2;
 }
 
 /*

@@ -323,16 +323,6 @@ static void case_mul_su(uint32_t a, uint32_t b)
     check(got == want, "exact", (int16_t)(uint16_t)a, b, got, want);
 }
 
-#if defined(__AVR__)
-static void case_mul_ss(uint32_t a, uint32_t b)
-{
-    int32_t got = it3r_mul_ss((int16_t)(uint16_t)a, (int16_t)(uint16_t)b);
-    int64_t want = (int64_t)(int16_t)(uint16_t)a * (int16_t)(uint16_t)b;
-    mix((uint32_t)got);
-    check(got == want, "exact", (int16_t)(uint16_t)a, (int16_t)(uint16_t)b, got, want);
-}
-#endif
-
 static void case_mulu16(uint32_t a, uint32_t b)
 {
     uint16_t got = it3r_mulu16((uint16_t)a, (uint16_t)b);
@@ -373,14 +363,6 @@ static void case_mulhi(uint32_t a, uint32_t b)
     uint64_t want = ((uint64_t)a * b) >> 32;
     mix(got);
     check(got == want, "floor", a, b, got, (int64_t)want);
-}
-
-static void case_mulhi_s(uint32_t a, uint32_t b)
-{
-    int32_t got = it3r_mulhi_s((int32_t)a, (int32_t)b);
-    int64_t want = ((int64_t)(int32_t)a * (int32_t)b) >> 32;
-    mix((uint32_t)got);
-    check(got == want, "floor", (int32_t)a, (int32_t)b, got, want);
 }
 
 static void case_mulhi_xk(uint32_t x, uint32_t k)
@@ -813,15 +795,11 @@ int main(void)
     run("umul16", sweep16x16, case_umul16);
     run("sat_shl", sweep32x32, case_sat_shl);
     run("mul_su", sweep16x16, case_mul_su);
-#if defined(__AVR__)
-    run("mul_ss", sweep16x16, case_mul_ss);
-#endif
     run("mulu16", sweep16x16, case_mulu16);
     run("mulu32x16", sweep32x16, case_mulu32x16);
     run("muls32x16", sweep32x16, case_muls32x16);
     run("mul48", sweep32x16, case_mul48);
     run("mulhi", sweep32x32, case_mulhi);
-    run("mulhi_s", sweep32x32, case_mulhi_s);
     run("mulhi_xk", sweep32x32, case_mulhi_xk);
     run("mulhi3", sweep32x32, case_mulhi3);
     worst("mulhi3 floor - result", mulhi3_deficit);
