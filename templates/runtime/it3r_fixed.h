@@ -373,7 +373,7 @@ IT3R_FOLD static void it3r_wsub(it3r_wide_t *w, int32_t t)
 #endif
 }
 
-/* (hi, lo) op= x 2^m, 1 <= m <= 7: x and its sign byte e shifted as 40 bits, then added (subtracted) */
+/* (hi, lo) op= x 2^m, 1 <= m <= 4: x and its sign byte e shifted as 40 bits, then added (subtracted) */
 #define IT3R_W40(op, opc, hi, lo, x, m)                                                        \
     do {                                                                                        \
         uint32_t x_ = (uint32_t)(x);                                                            \
@@ -387,11 +387,33 @@ IT3R_FOLD static void it3r_wsub(it3r_wide_t *w, int32_t t)
                 : [h] "+r"(hi), [l] "+r"(lo), [x] "+r"(x_), [e] "=&r"(e_), [s] "=&r"(s_), [k] "+d"(k_)); \
     } while (0)
 
+/* the same for 5 <= m <= 7 as (x 2^8) 2^-(8 - m): a byte move and 8 - m shifts right of the 40 bits */
+#define IT3R_W40R(op, opc, hi, lo, x, m)                                                       \
+    do {                                                                                        \
+        uint32_t x_ = (uint32_t)(x);                                                            \
+        uint8_t b_, s_, k_ = (uint8_t)(8u - (m));                                               \
+        __asm__("clr %[b]\n"                                                                     \
+                "1:\tasr %D[x]\n\tror %C[x]\n\tror %B[x]\n\tror %A[x]\n\tror %[b]\n\t"              \
+                "dec %[k]\n\tbrne 1b\n\tmov %[s], %D[x]\n\tlsl %[s]\n\tsbc %[s], %[s]\n\t"           \
+                op " %A[l], %[b]\n\t" opc " %B[l], %A[x]\n\t" opc " %C[l], %B[x]\n\t"               \
+                opc " %D[l], %C[x]\n\t" opc " %A[h], %D[x]\n\t" opc " %B[h], %[s]\n\t"              \
+                opc " %C[h], %[s]\n\t" opc " %D[h], %[s]"                                        \
+                : [h] "+r"(hi), [l] "+r"(lo), [x] "+r"(x_), [b] "=&r"(b_), [s] "=&r"(s_), [k] "+d"(k_)); \
+    } while (0)
+
 /* *w += x 2^m (neg = 0) or -= (neg = 1), 1 <= m <= 31 */
 IT3R_FOLD static void it3r_wadd_shl(it3r_wide_t *w, int32_t x, uint8_t m, uint8_t neg)
 {
 #if defined(__AVR_ARCH__)
-    if (m < 8u) {
+    if (m >= 5u && m < 8u) {
+        if (neg) {
+            IT3R_W40R("sub", "sbc", w->hi, w->lo, x, m);
+        } else {
+            IT3R_W40R("add", "adc", w->hi, w->lo, x, m);
+        }
+        return;
+    }
+    if (m < 5u) {
         if (neg) {
             IT3R_W40("sub", "sbc", w->hi, w->lo, x, m);
         } else {

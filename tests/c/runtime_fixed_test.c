@@ -730,9 +730,14 @@ static void case_wsum(uint32_t a, uint32_t b)
     it3r_wadd_shl(&w, (int32_t)b, 11u, 1u);
     it3r_wadd_shl(&w, (int32_t)(a ^ b), 2u, 0u);
     it3r_wadd_shl(&w, (int32_t)b, 1u, 0u);
-    want += (int64_t)(int32_t)a * 128 - (int64_t)(int32_t)b * 2048 + (int64_t)(int32_t)(a ^ b) * 4 + (int64_t)(int32_t)b * 2;
+    it3r_wadd_shl(&w, (int32_t)a, 5u, 1u);
+    it3r_wadd_shl(&w, (int32_t)(a ^ b), 6u, 1u);
+    it3r_wadd_shl(&w, (int32_t)b, 7u, 1u);
+    want += (int64_t)(int32_t)a * 128 - (int64_t)(int32_t)b * 2048 + (int64_t)(int32_t)(a ^ b) * 4 + (int64_t)(int32_t)b * 2
+            - (int64_t)(int32_t)a * 32 - (int64_t)(int32_t)(a ^ b) * 64 - (int64_t)(int32_t)b * 128;
     mix64(wide_value(w));
-    check(wide_value(w) == want, "a 2^7 - b 2^11 + (a ^ b) 2^2 + b 2 exact", (int32_t)a, (int32_t)b, wide_value(w), want);
+    check(wide_value(w) == want, "a 2^7 - b 2^11 + (a ^ b) 2^2 + b 2 - a 2^5 - (a ^ b) 2^6 - b 2^7 exact",
+          (int32_t)a, (int32_t)b, wide_value(w), want);
     WSAT(w, 0);
     WSAT(w, -5);
     WSAT(w, 3);
