@@ -669,8 +669,12 @@ IT3R_AVR_INLINE static uint32_t it3r_recip_norm(uint32_t m)
     e = mx <= 0x80000000u ? (int32_t)(0x80000000u - mx) : -(int32_t)(mx - 0x80000000u);   /* (1 - x y) 2^31, |e| < 2^17 */
     e4 = (int16_t)((e + 2) >> 2);
     IT3R_HALF(e4);
-    corr = it3r_mul_su(e4, y) + 0x1000;                                    /* y (1 - x y) 2^13, rounded: */
-    corr = (corr >> 16) * 8 + (int32_t)((uint16_t)corr >> 13);               /* 2^-13 as whole bytes, then 3 bits */
+    corr = it3r_mul_su(e4, y) + 0x1000;                                    /* y (1 - x y) 2^13, rounded, */
+#if defined(__AVR__)
+    corr = (corr >> 16) * 8 + (int32_t)((uint16_t)corr >> 13);               /* 2^-13: whole bytes, then 3 bits */
+#else
+    corr >>= 13;                                                             /* 2^-13: Q1.31 */
+#endif
     if (corr >= 0) {
         return yy > 0xFFFFFFFFu - (uint32_t)corr ? 0xFFFFFFFFu : yy + (uint32_t)corr;
     }
