@@ -22,8 +22,8 @@ What the emulators' counters do not give:
 * :func:`trace_stages` (``bench --stages``, both targets): the same trace
   (``qemu-system-avr -M uno`` for the ATmega328P, priced with the AVR
   instruction set manual's cycles, :func:`avr_costs`), every instruction given
-  to a stage: the step function or a function of the generated C kept out of
-  line.
+  to a stage of the step: by the ``/* stage: KEY */`` region of its source
+  line (addr2line), else by the function of the generated C it lies in.
 * :func:`isr_cycles`: each interrupt handler of the board code priced once
   through every instruction of its body (each branch not taken, each loop
   once) plus the core's exception entry and return; AVR cycles from the
@@ -261,53 +261,125 @@ def trace_m3_steps(elf: Path, step_symbol: str, timeout_s: float = 300.0) -> tup
 
 # ---- stages -----------------------------------------------------------------------------------
 
-def stage_name(function: str, prefix: str) -> str:
-    """ctl_fls_c0_a_levels.isra.7 -> fls_c0_a_levels; ctl_step -> step."""
-    return function.split(".")[0][len(prefix) + 1:]
+# The stages of a step, in the order the generated C runs them: the keys of its ``/* stage: KEY */`` comments.
+STAGES = {"errors": "errors and estimates", "memberships": "memberships", "cuts": "cuts", "firing": "firing",
+          "reciprocals": "D(s) and reciprocals", "type_reduction": "type reduction",
+          "theta_zeta_36": "θ·ζ and (36)", "compensator": "compensator", "control_law": "control law",
+          "bounds_38": "(38)", "observer": "observer"}
+UNMARKED = "step (unmarked)"
+# Without markers: the stage of an FLS function kept out of line, by the end of its name.
+FUNCTION_STAGES = {"mf": "memberships", "levels": "cuts, firing, D(s) and reciprocals", "zeta": "type reduction",
+                   "out": "θ·ζ and (36)"}
+ADDR2LINE = {"stm32f1": "arm-none-eabi-addr2line", "atmega328p": "avr-addr2line"}
+_MARKER_RE = re.compile(r"/\*\s*stage:\s*(\w+)\s*\*/")
 
 
-def trace_stages(elf: Path, target: str, prefix: str, max_steps: int) -> dict:
-    """Where the first ``max_steps`` steps of a bench image go, by stage: per stage the mean instructions and
-    cycles (the Cortex-M3 model; the AVR datasheet's cycles) over the steps, and the stage's share.
+def marked_lines(source: Path) -> dict[int, str]:
+    """Line number -> stage key of every line of a generated C file in a marked region: from a
+    ``/* stage: KEY */`` comment to the next one or to the end of its function (a ``}`` in column 0)."""
+    lines, key = {}, None
+    for n, text in enumerate(source.read_text().splitlines(), 1):
+        if m := _MARKER_RE.search(text):
+            key = m.group(1)
+        elif text.startswith("}"):
+            key = None
+        if key is not None:
+            lines[n] = key
+    return lines
 
-    The stages are the step function and the functions of the generated C the compiler kept out of line
-    (``<prefix>_fls_*``: membership, levels, zeta, output of each FLS); an instruction of anything else (an
-    inlined helper's out-of-line copy, libgcc) belongs to the stage that called it, and the interrupt
-    handlers' instructions (QEMU's AVR timer follows host time) are left out.
+
+def source_frames(elf: Path, target: str, pcs: list[int]) -> dict[int, list[tuple[str, str, int]]]:
+    """Per address its (function, file, line) frames, innermost first (the inlined calls' chain), from one
+    ``addr2line -a -f -i`` call; line 0 where there is no line info."""
+    proc = subprocess.run([ADDR2LINE[target], "-e", str(elf), "-a", "-f", "-i"], capture_output=True, text=True,
+                          input="".join(f"0x{pc:x}\n" for pc in pcs), check=True)
+    frames: dict[int, list] = {}
+    lines = proc.stdout.splitlines()
+    k = 0
+    while k < len(lines):
+        if lines[k].startswith("0x"):
+            current = frames.setdefault(int(lines[k], 16), [])
+            k += 1
+            continue
+        file, _, rest = (lines[k + 1] if k + 1 < len(lines) else "??:0").rpartition(":")
+        number = rest.split(" ")[0]
+        current.append((lines[k], file, int(number) if number.isdigit() else 0))
+        k += 2
+    return frames
+
+
+def fls_label(function: str, prefix: str) -> str | None:
+    """ctl_fls_c1_b_levels.isra.0 -> 'b[x] of channel 1'; None for a function of no FLS."""
+    m = re.match(rf"{re.escape(prefix)}_fls_c(\d+)_([a-z]+)(?:_|$|\.)", function)
+    return f"{m.group(2)}[x] of channel {m.group(1)}" if m else None
+
+
+def _function_stage(function: str, prefix: str) -> tuple[str, str | None] | None:
+    """The stage of a function of the generated C kept out of line, by its name (no markers in the C)."""
+    base = function.split(".")[0]
+    if base == f"{prefix}_step":
+        return UNMARKED, None
+    label = fls_label(base, prefix)
+    stage = FUNCTION_STAGES.get(base.rsplit("_", 1)[-1])
+    return (stage, label) if label and stage else None
+
+
+def trace_stages(elf: Path, target: str, prefix: str, max_steps: int, source: Path | None = None) -> dict:
+    """Where the first ``max_steps`` steps of a bench image go, by stage (:data:`STAGES`) and by FLS: per stage
+    the mean instructions and cycles (the Cortex-M3 model; the AVR datasheet's cycles) over the steps, and the
+    stage's share.
+
+    With ``/* stage: KEY */`` markers in the generated C ``source`` (:func:`marked_lines`), every traced
+    address goes to the stage of its source line (addr2line: the outermost inlined frame in a marked line),
+    its FLS from the frames' function names; without them, by function: the step and the FLS functions kept
+    out of line (:data:`FUNCTION_STAGES`). An address of neither (an out-of-line helper, libgcc) belongs to
+    the stage that ran before it (its caller); the interrupt handlers' instructions (QEMU's AVR timer follows
+    host time) are left out.
     """
     insns, funcs = disassemble(elf, target)
-    stage_funcs = {name for name in funcs if name.split(".")[0] == f"{prefix}_step"
-                   or name.startswith(f"{prefix}_fls_")}
     isr = set(ISRS[target].values()) | {"__vectors", "__bad_interrupt"}
     starts = sorted((start, name) for name, (start, _) in funcs.items())
     keys = [start for start, _ in starts]
-    owner: dict[int, str] = {}
 
     def function_of(pc: int) -> str:
-        if pc not in owner:
-            k = bisect.bisect_right(keys, pc) - 1
-            owner[pc] = starts[k][1] if k >= 0 else ""
-        return owner[pc]
+        k = bisect.bisect_right(keys, pc) - 1
+        return starts[k][1] if k >= 0 else ""
 
     steps = trace_steps(elf, target, f"{prefix}_step", max_steps=max_steps)
+    owner = {pc: function_of(pc) for pcs in steps for pc in pcs}
+    steps = [[pc for pc in pcs if owner[pc] not in isr] for pcs in steps]
+    marks = marked_lines(source) if source is not None else {}
+    if marks:
+        stage_of = {}
+        for pc, frames in source_frames(elf, target, sorted({pc for pcs in steps for pc in pcs})).items():
+            marked = [marks[line] for _, file, line in frames if Path(file).name == source.name and line in marks]
+            label = next((fls for f, _, _ in frames if (fls := fls_label(f, prefix))), None)
+            stage_of[pc] = (STAGES.get(marked[-1], marked[-1]), label) if marked else None
+    else:
+        stage_of = {pc: _function_stage(f, prefix) for pc, f in owner.items()}
     price = m3_costs if target == "stm32f1" else avr_costs
-    totals: dict[str, list[int]] = {}
+    totals: dict[tuple[str, str | None], list[int]] = {}
     for pcs in steps:
-        pcs = [pc for pc in pcs if function_of(pc) not in isr]
-        current = f"{prefix}_step"
+        current = (UNMARKED, None)
         for pc, cycles in zip(pcs, price(pcs, insns)):
-            f = function_of(pc)
-            if f in stage_funcs:
-                current = f
-            t = totals.setdefault(stage_name(current, prefix), [0, 0])
+            current = stage_of.get(pc) or current
+            t = totals.setdefault(current, [0, 0])
             t[0] += 1
             t[1] += cycles
-    all_cycles = sum(c for _, c in totals.values())
-    n = len(steps)
-    rows = [{"stage": name, "instructions": round(i / n), "cycles": round(c / n), "share": c / all_cycles}
-            for name, (i, c) in totals.items()]
+    all_cycles, n = sum(c for _, c in totals.values()), len(steps)
+    by_stage: dict[str, list[int]] = {}
+    for (stage, _), (i, c) in totals.items():           # in the order the stages first ran
+        t = by_stage.setdefault(stage, [0, 0])
+        t[0] += i
+        t[1] += c
+
+    def row(i: int, c: int, **names) -> dict:
+        return {**names, "instructions": round(i / n), "cycles": round(c / n), "share": c / all_cycles}
+
     return {"steps": n, "cycles_are": "model" if target == "stm32f1" else "AVR datasheet cycles",
-            "stages": sorted(rows, key=lambda r: -r["cycles"])}
+            "attributed_by": "source lines (stage markers)" if marks else "functions (no stage markers in the C)",
+            "stages": [row(i, c, stage=stage) for stage, (i, c) in by_stage.items()],
+            "by_fls": [row(i, c, stage=stage, fls=fls) for (stage, fls), (i, c) in totals.items() if fls]}
 
 
 # ---- interrupts -----------------------------------------------------------------------------

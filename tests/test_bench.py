@@ -138,20 +138,12 @@ def test_cycle_models_price_taken_branches_and_fetches():
     assert avr_costs([4, 10], avr) == [1 + 2, 2]
 
 
-@pytest.mark.slow
-@pytest.mark.emulator
-@pytest.mark.parametrize("target", ["stm32f1", "atmega328p"])
-def test_stages_add_up_to_the_step(target, tmp_path):
-    """bench --stages: every traced instruction in one stage; on the AVR the datasheet cycles of the trace
-    agree with simavr's count, on the M3 the instructions with the exact trace count."""
+def _assert_stages_add_up(st: dict, elf: Path, target: str, prefix: str, n: int) -> None:
+    """Every traced instruction is in one stage: on the AVR the datasheet cycles of the trace agree with
+    simavr's count, on the M3 the instructions with the exact trace count."""
     from hil.bench import run_bench_image
-    from hil.cost import trace_m3_steps, trace_stages
-    config = pipeline.load(EXAMPLES / "flexible_joint.toml")
-    image = pipeline.build(config, tmp_path, target, bench=True)
-    elf, n = Path(image["elf"]), 5
-    st = trace_stages(elf, target, image["prefix"], n)
-    names = [r["stage"] for r in st["stages"]]
-    assert st["steps"] == n and "step" in names and any(name.startswith("fls_") for name in names)
+    from hil.cost import trace_m3_steps
+    assert st["steps"] == n
     assert sum(r["share"] for r in st["stages"]) == pytest.approx(1.0)
     instructions = sum(r["instructions"] for r in st["stages"])
     cycles = sum(r["cycles"] for r in st["stages"])
@@ -159,6 +151,99 @@ def test_stages_add_up_to_the_step(target, tmp_path):
         simavr = run_bench_image(elf, target)[:n]
         assert cycles == pytest.approx(sum(simavr) / n, rel=0.02)
     else:
-        exact = trace_m3_steps(elf, image["prefix"] + "_step")[0][:n]
-        assert instructions == pytest.approx(sum(exact) / n, abs=len(names))      # rounding per stage
+        exact = trace_m3_steps(elf, prefix + "_step")[0][:n]
+        assert instructions == pytest.approx(sum(exact) / n, abs=len(st["stages"]))      # rounding per stage
         assert cycles > instructions
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+@pytest.mark.parametrize("target", ["stm32f1", "atmega328p"])
+def test_stages_add_up_to_the_step(target, tmp_path):
+    """bench --stages on Example 2: by the generated C's stage markers, or without them by its functions (the
+    FLS functions kept out of line, each FLS apart)."""
+    from hil.cost import STAGES, UNMARKED, trace_stages
+    config = pipeline.load(EXAMPLES / "flexible_joint.toml")
+    image = pipeline.build(config, tmp_path, target, bench=True)
+    elf, n = Path(image["elf"]), 5
+    st = trace_stages(elf, target, image["prefix"], n, Path(image["gen"]) / f"{image['prefix']}_controller.c")
+    names = {r["stage"] for r in st["stages"]}
+    if st["attributed_by"].startswith("functions"):
+        assert names == {UNMARKED, "memberships", "cuts, firing, D(s) and reciprocals", "type reduction",
+                         "θ·ζ and (36)"}
+    else:
+        assert names <= set(STAGES.values()) | {UNMARKED} and len(names) >= 5
+    assert {r["fls"] for r in st["by_fls"]} >= {"a[x] of channel 0"}
+    assert sum(r["cycles"] for r in st["by_fls"]) < sum(r["cycles"] for r in st["stages"])
+    _assert_stages_add_up(st, elf, target, image["prefix"], n)
+
+
+# The stub controller's step (firmware/stub) with stage markers: a loop through an out-of-line helper in
+# "firing", a 64-bit division (libgcc on the AVR) in "control_law".
+MARKED_STEP = """void stub_step(stub_state_t *s, const stub_inputs_t *in, stub_outputs_t *out)
+{
+    int64_t e64, p, t;
+    int32_t e;
+    uint8_t j, k;
+    /* stage: errors */
+    e64 = (int64_t)in->y[0] - (int64_t)in->ref[0];
+    e = sat32(e64, INT32_MAX, &s->overflows);
+    /* stage: firing */
+    for (k = 0; k < 40u; k++) {
+        e = mix(e, k, s);
+    }
+    /* stage: control_law */
+    p = -((int64_t)STUB_K_Q16 * (int64_t)e);
+    out->u[0] = sat32(p / 65536, STUB_U_MAX_Q16, &s->overflows);
+    /* stage: observer */
+    j = (uint8_t)(s->steps & (STUB_N_THETA - 1u));
+    t = (int64_t)s->theta[j] + (int64_t)(e / 16) + 1;
+    s->theta[j] = sat32(t, STUB_THETA_MAX_Q16, &s->overflows);
+    s->steps++;
+}
+
+"""
+MIX = """__attribute__((noinline)) static int32_t mix(int32_t e, uint8_t k, stub_state_t *s)
+{
+    return sat32((int64_t)e * 3 / 4 + k, INT32_MAX, &s->overflows);
+}
+
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+@pytest.mark.parametrize("target", ["stm32f1", "atmega328p"])
+def test_stages_follow_the_stage_markers(target, tmp_path):
+    """A controller whose C marks its stages: every instruction goes to the stage of its line; the out-of-line
+    helper (no marker) and libgcc to the stage that called them; and it all adds up to the step."""
+    import shutil
+    from codegen.firmware import TARGETS, make
+    from codegen.resources import firmware_dir
+    from hil.cost import UNMARKED, trace_stages
+    gen = tmp_path / "gen"
+    shutil.copytree(firmware_dir() / "stub", gen)
+    (gen / "it3_rom.h").write_text("/* no tables in flash */\n")
+    source = gen / "stub_controller.c"
+    text = source.read_text()
+    start, end = text.index("void stub_step("), text.index("uint32_t stub_overflow_count(")
+    source.write_text(text[:start] + MIX + MARKED_STEP + text[end:])
+    elf, n = make(gen, tmp_path / "build", TARGETS[target], bench=True), 5
+    st = trace_stages(elf, target, "stub", n, source)
+    assert st["attributed_by"].startswith("source lines") and st["by_fls"] == []
+    rows = {r["stage"]: r for r in st["stages"]}
+    assert set(rows) <= {UNMARKED, "errors and estimates", "firing", "control law", "observer"}
+    assert {"errors and estimates", "firing", "control law", "observer"} <= set(rows)
+    assert rows["firing"]["share"] > 0.5                  # the 40 calls of mix, unmarked, go to their caller
+    assert [r["stage"] for r in st["stages"] if r["stage"] != UNMARKED][0] == "errors and estimates"
+    _assert_stages_add_up(st, elf, target, "stub", n)
+
+
+def test_marked_lines_end_at_the_next_marker_or_the_function(tmp_path):
+    from hil.cost import fls_label, marked_lines
+    c = tmp_path / "ctl_controller.c"
+    c.write_text("int f(void)\n{\n    int a = 1;\n    /* stage: cuts */\n    a++;\n    /* stage: firing */\n"
+                 "    a--;\n    return a;\n}\nint g(void)\n{\n    return 0;\n}\n")
+    assert marked_lines(c) == {4: "cuts", 5: "cuts", 6: "firing", 7: "firing", 8: "firing"}
+    assert fls_label("ctl_fls_c1_b_levels.isra.0", "ctl") == "b[x] of channel 1"
+    assert fls_label("ctl_step", "ctl") is None
