@@ -387,50 +387,30 @@ def cmd_bench(args) -> int:
 
     def progress(name: str, entry: dict) -> None:
         if not args.quiet:
-            print(f"bench {name}: " + (f"max {entry['cycles_per_step_max']}" if 'cycles_per_step_max' in entry
+            print(f"bench {name}: " + (f"{entry['form']}, max {entry['cycles_per_step_max']}" if entry["fits"]
                                         else entry.get('reason', entry.get('error'))),
                   file=sys.stderr)
 
     summary = pipeline.bench(config, out, args.target, _codegen_options(args), on_variant=progress,
                              stages=args.stages)
     ts_cycles = summary["period_budget"]
+    m3 = args.target == "stm32f1"
     print(f"bench {config.source} on {args.target}: {summary['unit']} per step; one period "
           f"(ts = {config.ts:g} s) is {ts_cycles:.0f} CPU cycles")
     if summary["fits"]:
         print(f"firmware image (fixed, sparse): flash {summary['flash_bytes']} bytes, static RAM "
               f"{summary['ram_bytes']} bytes + {summary['stack_bytes']} stack")
-    print("| variant (bench image) | median | max | random max | flash bytes | static RAM bytes |")
-    print("|---|---|---|---|---|---|")
-    for name, e in summary["variants"].items():
-        if e["fits"]:
-            print(f"| {name} | {e['cycles_per_step_median']} | {e['cycles_per_step_max']} | {e.get('random_max', '')} "
-                  f"| {e['flash_bytes']} | {e['ram_bytes']} |")
-        elif "reason" in e:
-            print(f"| {name} | does not fit: {e['reason']} | | | | |")
-        else:
-            print(f"| {name} | failed: {e['error']} | | | | |")
+    _print_bench_table(summary["variants"], m3)
     irq = summary["interrupts"]
     if irq:
         print(f"interrupts in one period, at most: {irq['uart_rx_per_period']} UART receive x "
               f"{irq['uart_rx_cycles']} cycles (one MEAS frame) + {irq['counter_wrap_per_period']} counter wrap x "
               f"{irq['counter_wrap_cycles']} = {irq['cycles_per_period']} cycles (estimated from the disassembly)")
-    if summary.get("cycles_model_max"):
-        print(f"Cortex-M3 (fixed sparse, traced): exact instructions median {summary['instructions_median']}, max "
-              f"{summary['instructions_max']}, random max {summary['random_instructions_max']}; cycles (model: TRM "
-              f"timings, 2 flash wait states at 72 MHz) median {summary['cycles_model_median']}, max "
-              f"{summary['cycles_model_max']}, random max {summary['random_cycles_model_max']}")
     if "stages" in summary:
-        st = summary["stages"]
-        total = sum(r["cycles"] for r in st["stages"])
-        print(f"stages of the fixed sparse step (QEMU trace, mean of the first {st['steps']} recorded steps; "
-              f"cycles: {st['cycles_are']}; total {total}):")
-        print("| stage | instructions | cycles | share |")
-        print("|---|---|---|---|")
-        for r in st["stages"]:
-            print(f"| {r['stage']} | {r['instructions']} | {r['cycles']} | {100.0 * r['share']:.1f}% |")
+        _print_stages(summary["stages"], m3)
     worst, load = summary["step_worst"], summary["period_load"]
     if worst:
-        note = " (instructions against cycles: a lower bound)" if args.target == "stm32f1" else ""
+        note = " (instructions against cycles: a lower bound)" if m3 else ""
         print(f"the fixed sparse step's worst case ({worst}, the max over both tables) and the interrupts take "
               f"{100.0 * load:.1f}% of a period{note}"
               + ("" if load <= 1.0 else
@@ -438,13 +418,59 @@ def cmd_bench(args) -> int:
                  f"{1e3 * load * config.ts:.2f} ms"))
     if summary.get("period_load_model"):
         model = summary["period_load_model"]
-        print(f"with the cycle model: {100.0 * model:.1f}% of a period (model)"
+        print(f"with the cycle model ({summary['cycles_model_worst']} cycles): {100.0 * model:.1f}% of a period "
+              f"(model: TRM timings, 2 flash wait states at 72 MHz)"
               + ("" if model <= 1.0 else f"; it does not fit ts = {config.ts:g} s (model)"))
     print(f"wrote {out}/bench.json")
     failed = [name for name, e in summary["variants"].items() if "error" in e]
     if failed:
         _fail(f"bench failed for {', '.join(failed)}")
     return 0 if summary["fits"] and not failed else EXIT_FAILED
+
+
+def _print_bench_table(variants: dict, m3: bool) -> None:
+    """Per variant: the form measured, the steps, the counts (on the M3 the traced instructions and the cycle
+    model), flash and RAM of the bench image; then the notes on the forms."""
+    counts = (("instructions_median", "instructions_max", "random_instructions_max", "cycles_model_median",
+               "cycles_model_max", "random_cycles_model_max") if m3
+              else ("cycles_per_step_median", "cycles_per_step_max", "random_max"))
+    heads = ("instructions median | max | random max | cycles (model) median | max | random max" if m3
+             else "cycles median | max | random max")
+    print(f"| variant (bench image) | form | steps (recorded + random) | {heads} | flash bytes | static RAM bytes |")
+    print("|---" * (len(counts) + 5) + "|")
+    notes = []
+    for name, e in variants.items():
+        if not e["fits"]:
+            what = f"does not fit: {e['reason']}" if "reason" in e else f"failed: {e['error']}"
+            print(f"| {name} | {what} |" + " |" * (len(counts) + 3))
+            continue
+        steps = f"{e['steps']} + {e.get('random_steps', 0)}" + (" (two images)" if e["images"] == 2 else "")
+        print(f"| {name} | {e['form']} | {steps} | " + " | ".join(str(e.get(k, "")) for k in counts)
+              + f" | {e['flash_bytes']} | {e['ram_bytes']} |")
+        if "form_note" in e:
+            notes.append(f"{name}: {e['form_note']}")
+        if e.get("protocol_form") is None and "protocol_error" in e:
+            notes.append(f"{name}: its protocol image does not fit ({e['protocol_error']}): measured the "
+                         f"{e['form']} form")
+    for line in notes:
+        print(f"note: {line}")
+
+
+def _print_stages(st: dict, m3: bool) -> None:
+    """The product's step by stage, then by stage and FLS (``bench --stages``)."""
+    total = sum(r["cycles"] for r in st["stages"])
+    print(f"stages of the fixed sparse step (QEMU trace, mean of the first {st['steps']} recorded steps, by "
+          f"{st['attributed_by']}; cycles: {st['cycles_are']}; total {total}):")
+    for rows, first in ((st["stages"], ("stage",)), (st["by_fls"], ("stage", "FLS"))):
+        if not rows:
+            continue
+        heads = [*first, *(("instructions", "cycles (model)") if m3 else ("cycles",)), "share"]
+        print("\n| " + " | ".join(heads) + " |")
+        print("|---" * len(heads) + "|")
+        for r in rows:
+            cells = [r["stage"], *([r["fls"]] if "fls" in r else []),
+                     *((r["instructions"], r["cycles"]) if m3 else (r["cycles"],)), f"{100.0 * r['share']:.1f}%"]
+            print("| " + " | ".join(str(c) for c in cells) + " |")
 
 
 # ---------------------------------------------------------------- arguments
@@ -623,7 +649,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p"))
     _add_out(p, "output directory (default out/bench)", default="out/bench")
     p.add_argument("--stages", action="store_true",
-                   help="also trace the fixed sparse step and break it down by stage (the functions kept out of line)")
+                   help="also trace the fixed sparse step and break it down by stage (the generated C's stage markers)")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_bench)
     return parser

@@ -140,6 +140,7 @@ def bench_inputs(recorded: list, layout: dict, count: int = BENCH_STEPS) -> list
 
 
 RANDOM_STEPS = 200          # the bench's second input table: inputs drawn over the plan's ranges
+MIN_BENCH_STEPS = 25        # the smallest table the bench shrinks a table to (codegen.pipeline.bench_images)
 RANDOM_SEED = 12
 
 

@@ -359,28 +359,33 @@ def verify(config: Config, out: Path, options: CodegenOptions = CodegenOptions()
 
 
 def build(config: Config, out: Path, target: str, options: CodegenOptions = CodegenOptions(),
-          bench: bool = False, recorded: list | None = None, drawn: list | None = None) -> dict:
+          bench: bool = False, recorded: list | None = None, drawn: list | None = None,
+          bench_steps: int | None = None, small_code: bool | None = None) -> dict:
     """Generate and build a firmware image into ``out/gen`` and ``out/build``; build.json says what was built.
 
-    A bench image replays measurements: ``recorded`` (per step ``(y, refs)``), else
-    :func:`bench_measurements`, then ``drawn`` (:func:`codegen.firmware.random_measurements`) if given.
-    An AVR image whose fast
-    form overflows the flash is rebuilt with the products not inlined
-    (``<P>_SMALL_CODE``), and a protocol image (on any target) that then
-    overflows the RAM without the PARAM_WRITE staging buffer
-    (``IT3_NO_PARAM_WRITE``: the board takes no parameter image). Raises
-    DoesNotFit when the image exceeds the target.
+    A bench image replays measurements: ``bench_steps`` (default
+    :data:`codegen.firmware.BENCH_STEPS`) evenly spaced of ``recorded`` (per
+    step ``(y, refs)``), else of :func:`bench_measurements`, then ``drawn``
+    (:func:`codegen.firmware.random_measurements`) if given. An AVR image
+    whose fast form overflows the flash is rebuilt with the products not
+    inlined (``<P>_SMALL_CODE``; ``small_code`` True or False: that form
+    only), and a protocol image (on any target) that then overflows the RAM
+    without the PARAM_WRITE staging buffer (``IT3_NO_PARAM_WRITE``: the board
+    takes no parameter image). Raises DoesNotFit when the image exceeds the
+    target.
     """
-    from .firmware import (TARGETS, bench_inputs, check_fit, glue_files, input_values, make, sizes, stack_reserve,
-                           step_stack)
+    from .firmware import (BENCH_STEPS, TARGETS, bench_inputs, check_fit, glue_files, input_values, make, sizes,
+                           stack_reserve, step_stack)
     out = Path(out)
     if target not in TARGETS:
         raise ConfigError("--target", f"must be one of {', '.join(TARGETS)}, got {target!r}")
     spec = TARGETS[target]
     if bench and recorded is None:
         recorded = bench_measurements(config, options)
+    steps = {"recorded": min(BENCH_STEPS if bench_steps is None else bench_steps, len(recorded)),
+             "random": len(drawn or ())} if bench else None
     generated = generate(config, out / "gen", options,
-                         extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay)
+                         extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay, steps["recorded"])
                                                             + [input_values(lay, *m) for m in drawn or ()]
                                                             if bench else None))
     layout = generated.layout
@@ -392,7 +397,8 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
         return elf, size
 
     small = f"{layout['prefix'].upper()}_SMALL_CODE"     # products not inlined (docs/fixed-point.md)
-    candidates = [()] + ([(small,)] if spec.small_code_fallback else [])
+    candidates = {None: [()] + ([(small,)] if spec.small_code_fallback else []), False: [()],
+                  True: [(small,)]}[small_code]
     if not bench:                                  # on any target: no RAM for a second copy of the parameters
         candidates += [defines + ("IT3_NO_PARAM_WRITE",) for defines in candidates]
     for defines in candidates:                     # the first that fits; the last one's error else
@@ -406,14 +412,14 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
         if last or (size["flash_bytes"] <= spec.flash_bytes
                     and size["ram_bytes"] + size["stack_bytes"] <= spec.ram_bytes):
             break
-    small_code, param_write = small in defines, "IT3_NO_PARAM_WRITE" not in defines
+    param_write = "IT3_NO_PARAM_WRITE" not in defines
     image = {"target": target, "elf": str(elf), "flash_bytes": size["flash_bytes"], "ram_bytes": size["ram_bytes"],
              "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes, "stack_reserve": size["stack_bytes"],
              "numeric": layout["numeric"], "fls_eval": layout["fls_eval"], "prefix": layout["prefix"],
-             "bench": bench, "small_code": small_code, "param_write": param_write}
+             "bench": bench, "bench_steps": steps, "small_code": small in defines, "param_write": param_write}
     write_json(out / "build.json", image)
     check_fit(spec, size)
-    return {**image, "layout": layout}
+    return {**image, "gen": str(out / "gen"), "layout": layout}
 
 
 def bench_measurements(config: Config, options: CodegenOptions) -> list:
@@ -555,42 +561,58 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
           on_variant: Callable[[str, dict], None] | None = None, stages: bool = False) -> dict:
     """Cost of one step on the emulated MCU, fixed beside float and sparse beside dense; bench.json in ``out``.
 
-    Each variant's BENCH image replays the same measurements (:func:`bench_measurements`), then
+    Each variant's bench images replay the same measurements (:func:`bench_measurements`), then
     the same inputs drawn over the plan's ranges (:func:`codegen.firmware.random_measurements`,
-    their own median and max: ``random_*``); ``on_variant(name, entry)`` is called as each finishes.
-    The product (the fixed-point sparse protocol image) gives flash, RAM and stack; the period load
-    is its worst step (the max over both tables) plus what the interrupts take in a period
-    (:func:`hil.cost.interrupt_load`). On the stm32f1 the product's bench image is also traced
-    (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step. ``stages``: where
-    the product's first :data:`STAGE_STEPS` recorded steps go, by stage (:func:`hil.cost.trace_stages`).
+    their own median and max: ``random_*``), in the form (fast or small code) the variant's
+    protocol image is built in (:func:`bench_images`; ``form``, ``steps``, ``random_steps`` per
+    variant); ``on_variant(name, entry)`` is called as each finishes. The product (the
+    fixed-point sparse protocol image) gives flash, RAM and stack; the period load is its worst
+    step (the max over both tables) plus what the interrupts take in a period
+    (:func:`hil.cost.interrupt_load`). On the stm32f1 every variant's bench images are also
+    traced (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step.
+    ``stages``: where the product's first :data:`STAGE_STEPS` recorded steps go, by stage
+    (:func:`hil.cost.trace_stages`).
     """
     from hil.bench import UNITS, run_bench_image, summarize
     from hil.cost import interrupt_load, isr_cycles, trace_m3_steps, trace_stages
     from hil.emulators import EmulatorError
 
-    from .firmware import BENCH_STEPS, TARGETS, random_measurements
+    from .firmware import TARGETS, random_measurements
     if target not in UNITS:
         raise ConfigError("--target", f"must be one of {', '.join(UNITS)}, got {target!r}")
     out = Path(out)
+    spec = TARGETS[target]
     recorded = bench_measurements(config, options)
-    n_recorded = min(BENCH_STEPS, len(recorded))
     drawn = random_measurements(fixed_plan(config, options))
-    results, traced = {}, None
+    results, product = {}, None
     for name, (numeric, fls_eval) in BENCH_VARIANTS.items():
-        entry = {"numeric": numeric, "fls_eval": fls_eval}
+        entry: dict = {"numeric": numeric, "fls_eval": fls_eval}
+        opts = dataclasses.replace(options, numeric=numeric, fls_eval=fls_eval)
+        small = False
+        if name == "fixed_sparse" or spec.small_code_fallback:       # the form the protocol image runs
+            try:
+                protocol = build(config, out / ("firmware" if name == "fixed_sparse" else f"{name}/firmware"),
+                                 target, opts)
+                small = protocol["small_code"]
+                entry["protocol_form"] = FORMS[small]
+                if name == "fixed_sparse":
+                    product = protocol
+            except (DoesNotFit, RunFailed) as err:
+                entry.update(protocol_form=None, protocol_error=getattr(err, "message", str(err)))
         try:
-            image = build(config, out / name, target, dataclasses.replace(options, numeric=numeric, fls_eval=fls_eval),
-                          bench=True, recorded=recorded, drawn=drawn)
-            entry.update(summarize(run_bench_image(Path(image["elf"]), target), n_recorded))
-            entry.update(flash_bytes=image["flash_bytes"], ram_bytes=image["ram_bytes"], fits=True)
-            if name == "fixed_sparse":
-                traced = image
-                if target == "stm32f1":
-                    exact, model = trace_m3_steps(Path(image["elf"]), f"{image['prefix']}_step")
-                    entry.update(summarize(exact, n_recorded, "instructions"))
-                    entry.update(summarize(model, n_recorded, "cycles_model"))
-                if stages:
-                    entry["stages"] = trace_stages(Path(image["elf"]), target, image["prefix"], STAGE_STEPS)
+            images, note = bench_images(config, out / name, target, opts, recorded, drawn, small)
+            n_recorded = sum(im["bench_steps"]["recorded"] for im in images)
+            elfs = [Path(im["elf"]) for im in images]
+            entry.update(summarize([c for elf in elfs for c in run_bench_image(elf, target)], n_recorded))
+            entry.update(form=FORMS[images[0]["small_code"]], images=len(images), flash_bytes=images[0]["flash_bytes"],
+                         ram_bytes=images[0]["ram_bytes"], fits=True, **({"form_note": note} if note else {}))
+            if target == "stm32f1":
+                traced = [trace_m3_steps(elf, f"{images[0]['prefix']}_step") for elf in elfs]
+                entry.update(summarize([n for exact, _ in traced for n in exact], n_recorded, "instructions"))
+                entry.update(summarize([c for _, model in traced for c in model], n_recorded, "cycles_model"))
+            if stages and name == "fixed_sparse":
+                entry["stages"] = trace_stages(elfs[0], target, images[0]["prefix"], STAGE_STEPS,
+                                               Path(images[0]["gen"]) / f"{images[0]['prefix']}_controller.c")
         except DoesNotFit as err:            # say so, measure the rest
             entry.update(fits=False, reason=err.message)
         except (RunFailed, EmulatorError) as err:
@@ -599,22 +621,19 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
         if on_variant is not None:
             on_variant(name, entry)
     main = results["fixed_sparse"]
-    try:
-        product = build(config, out / "firmware", target, options)
+    if product is not None:
         main.update(image_flash_bytes=product["flash_bytes"], image_ram_bytes=product["ram_bytes"],
                     image_stack_bytes=product["stack_reserve"])
-    except (DoesNotFit, RunFailed) as err:
-        main.update(fits=False, reason=getattr(err, "message", str(err)))
-        product = None
-    clock_hz = TARGETS[target].clock_hz
-    ts_cycles = clock_hz * config.ts
+    else:
+        main.update(fits=False, reason=main["protocol_error"])
+    ts_cycles = spec.clock_hz * config.ts
     interrupts = None
     if product is not None:
         meas_bytes = meas_wire_bytes(4 * (len(product["layout"]["channels"]) + product["layout"]["n_ref"]))
         interrupts = interrupt_load(isr_cycles(Path(product["elf"]), target), target, ts_cycles, meas_bytes)
-    summary = {"target": target, "unit": UNITS[target], "ts": config.ts, "clock_hz": clock_hz,
+    summary = {"target": target, "unit": UNITS[target], "ts": config.ts, "clock_hz": spec.clock_hz,
                "ram_bytes": main.get("image_ram_bytes"), "flash_bytes": main.get("image_flash_bytes"),
-               "stack_bytes": main.get("image_stack_bytes"), "fits": main["fits"],
+               "stack_bytes": main.get("image_stack_bytes"), "fits": main["fits"], "form": main.get("form"),
                **load_summary(main, interrupts, ts_cycles), "variants": results}
     if "stages" in main:
         summary["stages"] = main["stages"]
@@ -624,6 +643,47 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
 
 
 STAGE_STEPS = 50                 # recorded steps ``bench --stages`` traces (QEMU, one instruction per block)
+FORMS = {False: "fast", True: "small code"}
+
+
+def bench_images(config: Config, out: Path, target: str, options: CodegenOptions, recorded: list, drawn: list,
+                 small_code: bool) -> tuple[list[dict], str | None]:
+    """The bench images of one variant in the form ``small_code`` (:func:`build`), and a note when they had to
+    be of the other form: both tables in one image in ``out``; else the recorded table and the drawn one as
+    two images (``out/recorded``, ``out/random``), each halved until the form fits, down to
+    :data:`codegen.firmware.MIN_BENCH_STEPS` steps; else, on a target with the small-code fallback, the
+    same in the small-code form. Raises DoesNotFit when no image fits."""
+    from .firmware import BENCH_STEPS, MIN_BENCH_STEPS, TARGETS
+
+    def image(where: Path, steps: int, n_drawn: int, small: bool) -> dict:
+        return build(config, where, target, options, bench=True, recorded=recorded, drawn=drawn[:n_drawn],
+                     bench_steps=steps, small_code=small)
+
+    def ladder(small: bool) -> list[dict]:
+        try:
+            return [image(out, BENCH_STEPS, len(drawn), small)]
+        except DoesNotFit:
+            image(out, MIN_BENCH_STEPS, 0, small)        # the smallest table: else the tables are not the cause
+        steps = BENCH_STEPS
+        while True:
+            try:
+                images = [image(out / "recorded", steps, 0, small), image(out / "random", 0, steps, small)]
+                for stale in ("gen", "build"):            # of the one image that did not fit
+                    shutil.rmtree(out / stale, ignore_errors=True)
+                (out / "build.json").unlink(missing_ok=True)
+                return images
+            except DoesNotFit:
+                if steps // 2 < MIN_BENCH_STEPS:
+                    raise
+                steps //= 2
+
+    try:
+        return ladder(small_code), None
+    except DoesNotFit:
+        if small_code or not TARGETS[target].small_code_fallback:
+            raise
+    return ladder(True), (f"the fast form does not fit even with {MIN_BENCH_STEPS}-step tables: "
+                          f"measured the small-code form")
 
 
 _MODEL_KEYS = ("instructions_median", "instructions_max", "random_instructions_max", "cycles_model_median",

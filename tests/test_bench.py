@@ -32,6 +32,9 @@ def test_bench_example2(target, tmp_path):
     v = bench["variants"]
     assert set(v) == {"fixed_sparse", "float_sparse", "fixed_dense"}
     assert v["fixed_sparse"]["fits"]
+    # the form the protocol image runs: the fast one (the bench tables split in two images on the ATmega328P)
+    assert bench["form"] == v["fixed_sparse"]["form"] == v["fixed_sparse"]["protocol_form"] == "fast"
+    assert "| fixed_sparse | fast | 200 + 200" in proc.stdout
     assert 0 < bench["cycles_per_step_median"] <= bench["cycles_per_step_max"]
     assert bench["cycles_per_step_median"] <= STEP_BUDGET[target]
     # the load is the worst step (recorded or drawn inputs) plus the interrupts of one period
@@ -40,9 +43,11 @@ def test_bench_example2(target, tmp_path):
     assert bench["interrupts"]["cycles_per_period"] > 0
     assert bench["period_load"] == pytest.approx((bench["step_worst"] + bench["interrupts"]["cycles_per_period"])
                                                  / bench["period_budget"])
-    if target == "stm32f1":                    # traced: exact instructions and the cycle model
+    if target == "stm32f1":                    # traced, every variant: exact instructions and the cycle model
         assert bench["cycles_model_max"] >= bench["instructions_max"] > 0
-        assert "model" in bench["cycles_model_note"] and "model" in proc.stdout
+        assert "model" in bench["cycles_model_note"] and "cycles (model)" in proc.stdout
+        for e in v.values():
+            assert not e["fits"] or e["cycles_model_median"] >= e["instructions_median"] > 0
     # the sparse FLS evaluates 16 of 81 rules: it must be cheaper than the dense one
     if v["fixed_dense"]["fits"]:
         assert bench["cycles_per_step_median"] < v["fixed_dense"]["cycles_per_step_median"]
@@ -72,6 +77,38 @@ def test_period_load_is_the_worst_step_plus_the_interrupts():
     assert s["period_load_model"] == pytest.approx((2600 + 300) / 10_000)
     assert pipeline.load_summary({"cycles_per_step_max": 900}, None, 1000)["period_load"] == pytest.approx(0.9)
     assert "period_load_model" not in pipeline.load_summary(main | {"cycles_model_max": None}, interrupts, 1)
+
+
+@pytest.mark.parametrize("target, fast, small, form, tables, note", [
+    ("atmega328p", 500, 500, "fast", [(200, 200)], False),
+    ("atmega328p", 300, 500, "fast", [(200, 0), (0, 200)], False),          # Example 2's fixed sparse step
+    ("atmega328p", 137, 500, "fast", [(100, 0), (0, 100)], False),          # Example 4's
+    ("atmega328p", 10, 500, "small code", [(200, 200)], True),
+    ("atmega328p", 10, 10, None, None, None),
+    ("stm32f1", 10, 500, None, None, None),                                 # no small-code fallback
+])
+def test_bench_images_shrink_the_tables_until_the_form_fits(target, fast, small, form, tables, note, tmp_path,
+                                                            monkeypatch):
+    """A canned build that fits up to ``fast`` (``small``) table rows in the fast (small-code) form."""
+    from codegen.errors import DoesNotFit
+
+    def build(config, out, target, options, bench, recorded, drawn, bench_steps, small_code):
+        if bench_steps + len(drawn) > (small if small_code else fast):
+            raise DoesNotFit("--target", "the image does not fit")
+        return {"small_code": small_code, "bench_steps": {"recorded": bench_steps, "random": len(drawn)}}
+
+    def run():
+        return pipeline.bench_images(None, tmp_path, target, None, [None] * 500, [None] * 200, False)
+
+    monkeypatch.setattr(pipeline, "build", build)
+    if form is None:
+        with pytest.raises(DoesNotFit):
+            run()
+        return
+    images, why = run()
+    assert {pipeline.FORMS[im["small_code"]] for im in images} == {form}
+    assert [(im["bench_steps"]["recorded"], im["bench_steps"]["random"]) for im in images] == tables
+    assert (why is not None) == note and (not note or "small-code form" in why)
 
 
 def test_meas_frame_on_the_wire():
