@@ -5,9 +5,10 @@ and prints the counter difference around every call: CPU cycles in simavr
 (cycle-accurate ATmega328P), instructions in QEMU with ``-icount shift=0``
 (Cortex-M3; QEMU does not model cycles; :mod:`hil.cost` traces the exact
 count and models the cycles). Variants: fixed point with the sparse FLS (the
-product), single-precision float, and the dense FLS. The table holds the
-recorded measurements, then inputs drawn over the plan's ranges
-(:func:`summarize` reports them apart).
+product), single-precision float, and the dense FLS. The tables hold the
+recorded measurements, then inputs drawn over the plan's ranges, in one
+image or two (:func:`codegen.pipeline.bench_images`); :func:`summarize`
+reports them apart.
 """
 
 from __future__ import annotations
