@@ -111,6 +111,30 @@ def test_bench_images_shrink_the_tables_until_the_form_fits(target, fast, small,
     assert (why is not None) == note and (not note or "small-code form" in why)
 
 
+def test_bench_table_says_the_form_and_the_steps(capsys):
+    """Per variant the form measured and the steps; a note when the fast form did not fit."""
+    from codegen.cli import _print_bench_table
+    counts = {"cycles_per_step_median": 57371, "cycles_per_step_max": 57900, "random_max": 58000,
+              "instructions_median": 6500, "instructions_max": 6600, "random_instructions_max": 6610,
+              "cycles_model_median": 11000, "cycles_model_max": 11200, "random_cycles_model_max": 11300,
+              "flash_bytes": 30000, "ram_bytes": 1100, "fits": True}
+    variants = {"fixed_sparse": {**counts, "form": "small code", "images": 1, "steps": 200, "random_steps": 200,
+                                 "protocol_form": "fast", "form_note": "the fast form does not fit even with "
+                                                                       "25-step tables: measured the small-code form"},
+                "float_sparse": {"fits": False, "reason": "atmega328p: RAM"},
+                "fixed_dense": {**counts, "form": "fast", "images": 2, "steps": 100, "random_steps": 100}}
+    _print_bench_table(variants, m3=False)
+    out = capsys.readouterr().out
+    assert "| fixed_sparse | small code | 200 + 200 | 57371 | 57900 | 58000 | 30000 | 1100 |" in out
+    assert "| fixed_dense | fast | 100 + 100 (two images) | 57371 |" in out
+    assert "| float_sparse | does not fit: atmega328p: RAM |" in out
+    assert "note: fixed_sparse: the fast form does not fit even with 25-step tables" in out
+    _print_bench_table(variants, m3=True)
+    out = capsys.readouterr().out
+    assert "instructions median | max | random max | cycles (model) median | max | random max" in out
+    assert "| fixed_dense | fast | 100 + 100 (two images) | 6500 | 6600 | 6610 | 11000 | 11200 | 11300 |" in out
+
+
 def test_meas_frame_on_the_wire():
     assert pipeline.meas_wire_bytes(16) == 4 + 16 + 2 + 2      # COBS overhead byte and the delimiter
 
