@@ -58,8 +58,10 @@ def variant_rows(example: str, target: str, summary: dict) -> list[str]:
             continue
         form = e["form"] + (" (the fast form does not fit)" if "form_note" in e else "")
         steps = f"{e['steps']} + {e.get('random_steps', 0)}" + (" (two images)" if e["images"] == 2 else "")
-        rows.append(f"| {example} | {name} | {form} | {steps} | "
-                    + " | ".join(f"{e[k]:,}" if e.get(k) is not None else "" for _, k in COUNTS[target])
+        cells = [f"{e[k]:,}" if e.get(k) is not None else "" for _, k in COUNTS[target]]
+        if "trace_note" in e:                  # not traced: QEMU's SysTick figures, within ~42 instructions
+            cells[:3] = [f"≈{e[k]:,}" for k in ("cycles_per_step_median", "cycles_per_step_max", "random_max")]
+        rows.append(f"| {example} | {name} | {form} | {steps} | " + " | ".join(cells)
                     + f" | {e['flash_bytes']:,} | {e['ram_bytes']:,} |")
     return rows
 
@@ -83,7 +85,8 @@ def markdown(results: dict[str, dict[str, dict | str]]) -> str:
     lines = ["# it3gen bench, every example", "",
              "`python benchmarks/bench_table.py`. Per variant: the form measured, recorded + random steps, "
              "the step's cost, the bench image's flash and static RAM. The period load: the product's worst "
-             "step (max over both tables) plus a period's interrupts (docs/firmware.md).", ""]
+             "step (max over both tables) plus a period's interrupts (docs/firmware.md). ≈: not traced (over "
+             "the trace's limit), QEMU's SysTick count, within 42 instructions.", ""]
     for target, by_example in results.items():
         heads = [h for h, _ in COUNTS[target]]
         lines += [f"## {TARGETS[target]}", "",

@@ -445,7 +445,11 @@ def _print_bench_table(variants: dict, m3: bool) -> None:
             print(f"| {name} | {what} |" + " |" * (len(counts) + 3))
             continue
         steps = f"{e['steps']} + {e.get('random_steps', 0)}" + (" (two images)" if e["images"] == 2 else "")
-        print(f"| {name} | {e['form']} | {steps} | " + " | ".join(str(e.get(k, "")) for k in counts)
+        cells = [str(e.get(k, "")) for k in counts]
+        if m3 and "trace_note" in e:                       # QEMU's SysTick figures, within ~42 instructions
+            cells[:3] = [f"≈{e[k]}" for k in ("cycles_per_step_median", "cycles_per_step_max", "random_max")]
+            notes.append(f"{name}: {e['trace_note']}; ≈: QEMU's SysTick count, within 42 instructions")
+        print(f"| {name} | {e['form']} | {steps} | " + " | ".join(cells)
               + f" | {e['flash_bytes']} | {e['ram_bytes']} |")
         if "form_note" in e:
             notes.append(f"{name}: {e['form_note']}")

@@ -569,7 +569,8 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
     fixed-point sparse protocol image) gives flash, RAM and stack; the period load is its worst
     step (the max over both tables) plus what the interrupts take in a period
     (:func:`hil.cost.interrupt_load`). On the stm32f1 every variant's bench images are also
-    traced (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step.
+    traced (:func:`hil.cost.trace_m3_steps`): exact instructions and a cycle model per step
+    (up to :data:`M3_TRACE_LIMIT` instructions in all; beyond, ``trace_note`` says so).
     ``stages``: where the product's first :data:`STAGE_STEPS` recorded steps go, by stage
     (:func:`hil.cost.trace_stages`).
     """
@@ -603,11 +604,16 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
             images, note = bench_images(config, out / name, target, opts, recorded, drawn, small)
             n_recorded = sum(im["bench_steps"]["recorded"] for im in images)
             elfs = [Path(im["elf"]) for im in images]
-            entry.update(summarize([c for elf in elfs for c in run_bench_image(elf, target)], n_recorded))
+            counts = [c for elf in elfs for c in run_bench_image(elf, target)]
+            entry.update(summarize(counts, n_recorded))
             entry.update(form=FORMS[images[0]["small_code"]], images=len(images), flash_bytes=images[0]["flash_bytes"],
                          ram_bytes=images[0]["ram_bytes"], fits=True, **({"form_note": note} if note else {}))
-            if target == "stm32f1":
-                traced = [trace_m3_steps(elf, f"{images[0]['prefix']}_step") for elf in elfs]
+            if target == "stm32f1" and sum(counts) > M3_TRACE_LIMIT:
+                entry["trace_note"] = (f"not traced: {sum(counts):,} instructions in all, over the trace's limit of "
+                                       f"{M3_TRACE_LIMIT:,} (QEMU -singlestep: ~7 us an instruction)")
+            elif target == "stm32f1":
+                timeout = max(300.0, 2e-5 * sum(counts))
+                traced = [trace_m3_steps(elf, f"{images[0]['prefix']}_step", timeout) for elf in elfs]
                 entry.update(summarize([n for exact, _ in traced for n in exact], n_recorded, "instructions"))
                 entry.update(summarize([c for _, model in traced for c in model], n_recorded, "cycles_model"))
             if stages and name == "fixed_sparse":
@@ -643,6 +649,7 @@ def bench(config: Config, out: Path, target: str, options: CodegenOptions = Code
 
 
 STAGE_STEPS = 50                 # recorded steps ``bench --stages`` traces (QEMU, one instruction per block)
+M3_TRACE_LIMIT = 40_000_000      # instructions (all steps of a variant) bench traces on the stm32f1: ~5 min
 FORMS = {False: "fast", True: "small code"}
 
 

@@ -38,6 +38,7 @@ import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 from .emulators import EmulatorError, EmulatorTimeout, QEMU_ARM, QEMU_AVR, _kill_group, _new_log, _require, _spawn
 
@@ -202,9 +203,10 @@ def _qemu_trace_command(elf: Path, target: str) -> list[str]:
             "-singlestep", "-d", "exec,nochain", "-D", "/dev/stdout"]
 
 
-def trace_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None = None,
-                timeout_s: float = 300.0) -> list[list[int]]:
-    """The executed addresses of every step (the first ``max_steps``) of a bench image, from a QEMU trace.
+def iter_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None = None,
+               timeout_s: float = 300.0) -> Iterator[list[int]]:
+    """The executed addresses of every step (the first ``max_steps``) of a bench image, from a QEMU trace,
+    one step at a time (a long trace is never held whole).
 
     One instruction per translation block, every execution logged: a step is
     the instructions from ``step_symbol``'s entry to the call's return address.
@@ -218,7 +220,7 @@ def trace_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None 
     _require(cmd[0])
     log = _new_log("qemu-trace-", None)
     proc = _spawn(cmd, log, stdout=subprocess.PIPE)
-    steps, pcs, inside = [], [], False
+    pcs, inside, steps = [], False, 0
     deadline = time.monotonic() + timeout_s
     try:
         for n, line in enumerate(proc.stdout):
@@ -228,9 +230,9 @@ def trace_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None 
             pc = int(m.group(1), 16)
             if inside:
                 if pc == ret:
-                    steps.append(pcs)
-                    inside, pcs = False, []
-                    if max_steps is not None and len(steps) == max_steps:
+                    yield pcs
+                    inside, pcs, steps = False, [], steps + 1
+                    if max_steps is not None and steps == max_steps:
                         break
                 else:
                     pcs.append(pc)
@@ -248,15 +250,23 @@ def trace_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None 
     log.unlink(missing_ok=True)
     if not steps:
         raise EmulatorError("the QEMU trace has no step")
-    return steps
+
+
+def trace_steps(elf: Path, target: str, step_symbol: str, max_steps: int | None = None,
+                timeout_s: float = 300.0) -> list[list[int]]:
+    """The executed addresses of every step (:func:`iter_steps`), all of them."""
+    return list(iter_steps(elf, target, step_symbol, max_steps, timeout_s))
 
 
 def trace_m3_steps(elf: Path, step_symbol: str, timeout_s: float = 300.0) -> tuple[list[int], list[int]]:
-    """(exact instructions, modelled cycles) of every step of a stm32f1 bench image (:func:`trace_steps`;
+    """(exact instructions, modelled cycles) of every step of a stm32f1 bench image (:func:`iter_steps`;
     an interrupt taken inside a step is counted in it: none in practice, see docs/firmware.md)."""
     insns, _ = disassemble(elf, "stm32f1")
-    steps = trace_steps(elf, "stm32f1", step_symbol, timeout_s=timeout_s)
-    return [len(pcs) for pcs in steps], [m3_cycles(pcs, insns) for pcs in steps]
+    counts, cycles = [], []
+    for pcs in iter_steps(elf, "stm32f1", step_symbol, timeout_s=timeout_s):
+        counts.append(len(pcs))
+        cycles.append(m3_cycles(pcs, insns))
+    return counts, cycles
 
 
 # ---- stages -----------------------------------------------------------------------------------

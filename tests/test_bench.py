@@ -133,6 +133,12 @@ def test_bench_table_says_the_form_and_the_steps(capsys):
     out = capsys.readouterr().out
     assert "instructions median | max | random max | cycles (model) median | max | random max" in out
     assert "| fixed_dense | fast | 100 + 100 (two images) | 6500 | 6600 | 6610 | 11000 | 11200 | 11300 |" in out
+    traced = ("instructions", "random_instructions", "cycles_model", "random_cycles_model")
+    untraced = {k: v for k, v in variants["fixed_dense"].items() if not k.startswith(traced)}
+    _print_bench_table({"fixed_dense": {**untraced, "trace_note": "not traced: over the limit"}}, m3=True)
+    out = capsys.readouterr().out
+    assert "| fixed_dense | fast | 100 + 100 (two images) | ≈57371 | ≈57900 | ≈58000 |  |  |  | 30000 |" in out
+    assert "note: fixed_dense: not traced: over the limit" in out
 
 
 def test_meas_frame_on_the_wire():
