@@ -44,12 +44,13 @@ def fls_output_error(theta_bound: float, zeta_error: float, n_inputs: int, out_l
     return theta_bound * zeta_error + 2 ** n_inputs * out_lsb
 
 
-def fls_zeta_error(fls, t_frac: int) -> float:
+def fls_zeta_error(fls, t_frac: int, levels=None, weights=None) -> float:
     """Bound on sum_k |zeta_k(C) - zeta_k| over the firing rules of one evaluation.
 
     First-order worst case over every rounding of the 16-bit evaluation
     (docs/fixed-point.md, "Precision of the FLS"), eps = 2^-17 (half an LSB
-    of Q0.16): the memberships (scaled by 2^k_i, k_i <= k_max) and the cuts,
+    of Q0.16), at the secondary ``levels`` with ``weights`` the C evaluates
+    (default the FLS's own; lower.sparse_levels): the memberships (scaled by 2^k_i, k_i <= k_max) and the cuts,
     the firing products, r fb, the 16-bit weights / D(s), the rounding of
     zeta itself. The sums of the cuts are at least s_min = (1 - beta_max) / 2
     (the larger upper MF of an input is at least 1/2 after scaling).
@@ -57,9 +58,11 @@ def fls_zeta_error(fls, t_frac: int) -> float:
     eps = 2.0 ** -(MF_BITS + 1)
     n, nb = fls.n_inputs, fls.n_inputs // 2
     na = n - nb
-    q_levels = len(fls.levels)
-    beta_max = float(np.max(fls.levels)) / 2.0
-    w_max = float(np.max(fls.weights))
+    levels = fls.levels if levels is None else levels
+    weights = fls.weights if weights is None else weights
+    q_levels = len(levels)
+    beta_max = float(np.max(levels)) / 2.0
+    w_max = float(np.max(weights))
     s_min = (1.0 - beta_max) / 2.0
     k_max = max(math.ceil(math.log2(0.5 / u)) if u < 0.5 else 0 for u in min_upper_membership(fls))
     d_mf = eps + 2.0 ** (k_max + 1 - t_frac)                   # U, L: rounding, 2 LSB of |x - c| / w

@@ -380,7 +380,8 @@ class _ChannelBuilder:
         name = f"c{self.c}_{function}"
         theta = AccPlan(f"c{self.c}_theta_{function}", f.n_params, theta_frac, lo, hi, approx.cfg.theta0,
                         f"consequents of {label} (20), [thl, thu]")
-        levels = np.asarray(f.levels, dtype=float)
+        levels, weights = sparse_levels(f) if self.context.fls_eval == "sparse" else (f.levels, f.weights)
+        levels = np.asarray(levels, dtype=float)
         inv_wu = tuple(1.0 / float(w) for ws in f.upper_width for w in ws)
         inv_wl = tuple(1.0 / float(w) for ws in f.lower_width for w in ws)
         # |x - c| / w is Q(t_frac), t_frac a multiple of 8: 1 - t in Q0.32 is then a byte shift
@@ -388,7 +389,7 @@ class _ChannelBuilder:
         if t_frac < 8:
             raise ConfigError(approx.cfg.key, "a membership width below 2^-22 is not supported")
         iw_frac = t_frac + 2
-        zeta_error = bounds.fls_zeta_error(f, t_frac)
+        zeta_error = bounds.fls_zeta_error(f, t_frac, levels, weights)
         theta_bound = max(abs(lo), abs(hi))
         out_name = "a_hat" if function == "a" else "b_hat_raw"      # b̂ is clamped to |b̂| >= b_min afterwards
         out = Signal(f"c{self.c}_{out_name}", f"v_c{self.c}_{out_name}", theta_bound, theta_frac, "declared", None,
@@ -396,7 +397,7 @@ class _ChannelBuilder:
         strides = tuple(int(np.prod(f.n_sets[i + 1:])) for i in range(f.n_inputs))
         centers = tuple(float(v) for c in f.centers for v in c)
         beta = tuple(levels / 2.0)
-        weight = tuple(float(w) for w in f.weights)
+        weight = tuple(float(w) for w in weights)
         return FLSPlan(
             name=name, label=label, n_inputs=f.n_inputs, n_sets=tuple(f.n_sets), n_rules=f.n_rules,
             n_levels=len(levels), strides=strides,
@@ -461,6 +462,14 @@ def increment_format(gain: _Format, theta_frac: int, key: str) -> tuple[_Format,
     if 8 < x < 16:
         x = 8
     return replace(gain, frac=theta_frac + x), x
+
+
+def sparse_levels(fls) -> tuple[np.ndarray, np.ndarray]:
+    """The secondary levels and weights the sparse C evaluates: for one input D(s) = sum_j (U_j + L_j)
+    at every level, so (21)-(22) are the cuts at the one level s = sum_q w_q s_q, weight 1."""
+    if fls.n_inputs == 1:
+        return np.array([float(np.dot(fls.weights, fls.levels))]), np.ones(1)
+    return np.asarray(fls.levels, dtype=float), np.asarray(fls.weights, dtype=float)
 
 
 def check_two_adjacent(fls, key: str) -> None:
