@@ -326,14 +326,23 @@ def _fls_input(i: int, inp: ir.FLSInput, t: Target) -> list[str]:
 def _fls_eval(op: ir.FLSEval, t: Target) -> str:
     f, p = op.fls, t.prefix
     work = t.fixed and t.sparse
-    lines = [f"    /* {op.comment}: {f.label} */", "    {", f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];"]
-    if work:
+    lent, borrowed = work and f.lends_mf, work and f.mf_from is not None
+    lines = [f"    /* {op.comment}: {f.label} */"]
+    if lent:                     # outlives the block: another FLS reads its memberships
+        lines.append(f"    {p}_{f.name}_work_t w_{f.name};   /* in the step's frame: the firmware's stack check counts it */")
+    lines.append("    {")
+    if not borrowed:
+        lines.append(f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];")
+    if work and not lent:
         lines.append(f"        {p}_{f.name}_work_t w;                 "
                      "/* in the step's frame: the firmware's stack check counts it */")
-    for i, inp in enumerate(f.inputs):
-        lines += _fls_input(i, inp, t)
+    if not borrowed:
+        for i, inp in enumerate(f.inputs):
+            lines += _fls_input(i, inp, t)
     args = (f", z_{f.name}, z_{f.name}_idx" if f.store_zeta else f", {op.gain.c_name}" if op.gain is not None else "")
-    lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, x{args}{', &w' if work else ''});")
+    source = f"&w_{f.mf_owner}" if borrowed else "x"
+    wp = f", &w_{f.name}" if lent else ", &w" if work else ""
+    lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, {source}{args}{wp});")
     lines.append("    }")
     return "\n".join(lines) + "\n\n"
 

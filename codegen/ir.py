@@ -133,6 +133,9 @@ class FLSPlan:
     max_active: int
     update: str               # "fused": (36) inside the evaluation; "after_u": zeta kept for (36) once u is known; "none"
     update_shift: int         # the increment g zeta has 16 + update_shift more fractional bits than theta
+    lends_mf: bool = False    # sparse fixed: keeps the set index of each input for an FLS that reads its memberships
+    mf_from: tuple[int, ...] | None = None   # sparse fixed: the inputs of mf_owner whose memberships are this FLS's
+    mf_owner: str | None = None
 
     @property
     def fused_update(self) -> bool:

@@ -233,7 +233,10 @@ class _ChannelBuilder:
             gain_theta_a_fmt, shift_a = increment_format(
                 self.fmt("gain_theta_a", declared=ts * rates.gamma_theta_a * s.range), theta_frac,
                 f"{self.key}.adaptation.gamma_theta_a")
-        fls_a = self._fls(approx_a, "a", channels, "fused" if gain_theta_a_fmt else "none", shift_a)
+        share = (shared_inputs(approx_a, approx_b, channels, self.key)
+                 if approx_b is not None and self.context.fls_eval == "sparse" else None)
+        fls_a = self._fls(approx_a, "a", channels, "fused" if gain_theta_a_fmt else "none", shift_a,
+                          lends_mf=share is not None)
         gain_theta_a = None
         if gain_theta_a_fmt is not None:
             gain_theta_a = self.lincomb(gain_theta_a_fmt, [(ts * rates.gamma_theta_a, s, "ts gamma_theta_a")],
@@ -246,7 +249,8 @@ class _ChannelBuilder:
                 gain_theta_b_fmt, shift_b = increment_format(
                     self.fmt("gain_theta_b", declared=ts * rates.gamma_theta_b * s.range * u_max), _theta_frac(approx_b),
                     f"{self.key}.adaptation.gamma_theta_b")
-            fls_b = self._fls(approx_b, "b", channels, "after_u" if gain_theta_b_fmt else "none", shift_b)
+            fls_b = self._fls(approx_b, "b", channels, "after_u" if gain_theta_b_fmt else "none", shift_b,
+                              mf_from=share, mf_owner=fls_a.name if share is not None else None)
             self._add(FLSEval(fls_b, None, "b̂ = theta_b . zeta_b (18)"))
             lo, hi = (cfg.b_min, fls_b.theta.high) if sgn > 0 else (fls_b.theta.low, -cfg.b_min)
             b_hat = self.unary(Clamp, self.fmt("b_hat", declared=max(-lo, hi)), fls_b.out,
@@ -370,8 +374,10 @@ class _ChannelBuilder:
         return out
 
     def _fls(self, approx: Approximator, function: str, channels: list["_ChannelBuilder"], update: str,
-             update_shift: int) -> FLSPlan:
-        """The plan of one IT3FLS: its tables in their formats, its inputs, its consequents."""
+             update_shift: int, lends_mf: bool = False, mf_from: tuple[int, ...] | None = None,
+             mf_owner: str | None = None) -> FLSPlan:
+        """The plan of one IT3FLS: its tables in their formats, its inputs, its consequents; ``mf_from``:
+        the inputs of ``mf_owner`` (lends_mf) whose memberships are this FLS's (sparse fixed C)."""
         f = approx.fls
         check_two_adjacent(f, approx.cfg.key)
         lo, hi = approx.theta_low, approx.theta_high
@@ -384,10 +390,7 @@ class _ChannelBuilder:
         levels = np.asarray(levels, dtype=float)
         inv_wu = tuple(1.0 / float(w) for ws in f.upper_width for w in ws)
         inv_wl = tuple(1.0 / float(w) for ws in f.lower_width for w in ws)
-        # |x - c| / w is Q(t_frac), t_frac a multiple of 8: 1 - t in Q0.32 is then a byte shift
-        t_frac = min(24, (frac_bits(max(inv_wu + inv_wl), f"{approx.cfg.key}: inverse widths") - 2) // 8 * 8)
-        if t_frac < 8:
-            raise ConfigError(approx.cfg.key, "a membership width below 2^-22 is not supported")
+        t_frac = _t_frac(f, approx.cfg.key)
         iw_frac = t_frac + 2
         zeta_error = bounds.fls_zeta_error(f, t_frac, levels, weights)
         theta_bound = max(abs(lo), abs(hi))
@@ -417,7 +420,7 @@ class _ChannelBuilder:
             iw_frac=iw_frac, t_frac=t_frac, n_b=f.n_inputs // 2, level_headroom=LEVEL_HEADROOM,
             zeta_error=zeta_error, out=out,
             max_active=f.n_rules if self.context.fls_eval == "dense" else 2 ** f.n_inputs,
-            update=update, update_shift=update_shift)
+            update=update, update_shift=update_shift, lends_mf=lends_mf, mf_from=mf_from, mf_owner=mf_owner)
 
     @staticmethod
     def _fls_input(inp, channels: list["_ChannelBuilder"], key: str) -> FLSInput:
@@ -435,6 +438,36 @@ class _ChannelBuilder:
                                    "signal's range")
         return FLSInput(signal, inp.label, inv_scale, q_literal(inv_scale, k_frac), k_frac, pf,
                         wide=pf >= UNIT_FRAC or pf < 8)
+
+
+def _t_frac(f, key: str) -> int:
+    """|x - c| / w is Q(t_frac), t_frac a multiple of 8: 1 - t in Q0.32 is then a byte shift."""
+    inv = [1.0 / float(w) for ws in list(f.upper_width) + list(f.lower_width) for w in ws]
+    t_frac = min(24, (frac_bits(max(inv), f"{key}: inverse widths") - 2) // 8 * 8)
+    if t_frac < 8:
+        raise ConfigError(key, "a membership width below 2^-22 is not supported")
+    return t_frac
+
+
+def shared_inputs(approx_a: Approximator, approx_b: Approximator, channels: list["_ChannelBuilder"],
+                  key: str) -> tuple[int, ...] | None:
+    """For each input of b, an input of a of the same signal, scale and sets (so the same memberships
+    (6)-(9) in C), or None when some input of b has none: b then reads a's memberships."""
+    fa, fb = approx_a.fls, approx_b.fls
+    if _t_frac(fa, key) != _t_frac(fb, key):
+        return None
+    ins_a = [_ChannelBuilder._fls_input(inp, channels, key) for inp in approx_a.inputs]
+    ins_b = [_ChannelBuilder._fls_input(inp, channels, key) for inp in approx_b.inputs]
+    out = []
+    for i, inp in enumerate(ins_b):
+        j = next((j for j, other in enumerate(ins_a) if other.signal is inp.signal and other.k == inp.k
+                  and other.k_frac == inp.k_frac and np.array_equal(fa.centers[j], fb.centers[i])
+                  and np.array_equal(fa.lower_width[j], fb.lower_width[i])
+                  and np.array_equal(fa.upper_width[j], fb.upper_width[i])), None)
+        if j is None:
+            return None
+        out.append(j)
+    return tuple(out)
 
 
 def _theta_frac(approx: Approximator) -> int:

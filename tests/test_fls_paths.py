@@ -6,7 +6,8 @@ at random inputs and consequents must stay within the plan's stated bound
 (FLSPlan.zeta_error, bounds.fls_zeta_error; docs/fixed-point.md, "Precision
 of the FLS"). The configs cover the one-input closed form (one level at
 s = sum_q w_q s_q, lower.sparse_levels) with uniform and non-uniform sets and
-slices, and the general path of 2 and 3 inputs with non-uniform widths.
+slices, and the general path of 2 and 3 inputs with non-uniform widths;
+with the memberships of a read by b (the same signal, scale and sets) and not.
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ int32_t h_{name}(const int32_t *x, const int32_t *theta, uint16_t *zeta, uint32_
         s.param_hi[{P}_{T} + k] = theta[k];
         zeta[k] = 0;
     }}
-    y = {p}_fls_{name}(&s, x{args}, &w);
+{pre}    y = {p}_fls_{name}(&s, {source}{args}, &w);
     for (k = 0; k < {A}u; k++) {{
         zeta[{idx}[k]] = {z}[0][k];
         zeta[{M}u + {idx}[k]] = {z}[1][k];
@@ -127,8 +128,18 @@ def fls_lib(request, tmp_path_factory):
     for f in plan.channels[0].fls:
         args = ", keep, keep_idx" if f.store_zeta else (", 0" if f.fused_update else "")
         z, idx = ("keep", "keep_idx") if f.store_zeta else ("w.zeta", "w.idx")
+        pre, source = "", "x"
+        if f.mf_from is not None:      # b reads a's memberships: a's inputs j = mf_from[i] at b's x[i]
+            owner = next(o for o in plan.channels[0].fls if o.name == f.mf_owner)
+            xs = ["0"] * owner.n_inputs
+            for i, j in enumerate(f.mf_from):
+                xs[j] = f"x[{i}]"
+            pre = (f"    {{\n        const int32_t xa[{owner.n_inputs}] = {{ {', '.join(xs)} }};\n"
+                   f"        fp_fls_{owner.name}_mf(xa, &wa);\n    }}\n")
+            source = "&wa"
+            pre = f"    fp_{owner.name}_work_t wa;\n" + pre
         fns.append(FN.format(p="fp", P="FP", name=f.name, A=f.max_active, n2=2 * f.n_rules, M=f.n_rules,
-                             T=f.theta.name.upper(), args=args, z=z, idx=idx))
+                             T=f.theta.name.upper(), args=args, z=z, idx=idx, pre=pre, source=source))
     (tmp / "harness.c").write_text(HARNESS.format(p="fp", fns="".join(fns)))
     lib = tmp / "libfp.so"
     subprocess.run(["gcc", *CFLAGS, "-fPIC", "-shared", f"-I{tmp / 'gen'}", str(tmp / "harness.c"), "-o", str(lib)],
@@ -168,6 +179,18 @@ def test_sparse_fls_within_stated_bound(fls_lib):
             bound = np.max(np.abs(thq * lsb)) * f.zeta_error + 2 ** f.n_inputs * lsb
             assert abs(y * lsb - y_ref) <= bound, (f.name, xr, y * lsb, y_ref, bound)
         assert worst_z > 0.0                  # the C is really checked, not a copy of the reference
+
+
+def test_memberships_shared_only_for_the_same_signal_scale_and_sets(fls_lib):
+    """b reads a's memberships when its input is a's (Example 1's b); a different set of sets: its own."""
+    plan, _, _ = fls_lib
+    fls = {f.name[-1]: f for f in plan.channels[0].fls}
+    if "b" not in fls:
+        return
+    a, b = fls["a"], fls["b"]
+    same = (b.inputs[0].signal is a.inputs[1].signal and b.inputs[0].k == a.inputs[1].k
+            and b.n_sets[0] == a.n_sets[1] and b.centers == a.centers[a.set_offset[1]:])
+    assert (b.mf_from == (1,)) == same and a.lends_mf == same and b.mf_owner == (a.name if same else None)
 
 
 def test_one_input_levels_collapse(fls_lib):
