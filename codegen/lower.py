@@ -454,10 +454,13 @@ def shared_inputs(approx_a: Approximator, approx_b: Approximator, channels: list
     """For each input of b, an input of a of the same signal, scale and sets (so the same memberships
     (6)-(9) in C), or None when some input of b has none: b then reads a's memberships."""
     fa, fb = approx_a.fls, approx_b.fls
-    if _t_frac(fa, key) != _t_frac(fb, key):
+    try:                         # a config error is reported where each FLS is planned
+        if _t_frac(fa, key) != _t_frac(fb, key):
+            return None
+        ins_a = [_ChannelBuilder._fls_input(inp, channels, key) for inp in approx_a.inputs]
+        ins_b = [_ChannelBuilder._fls_input(inp, channels, key) for inp in approx_b.inputs]
+    except ConfigError:
         return None
-    ins_a = [_ChannelBuilder._fls_input(inp, channels, key) for inp in approx_a.inputs]
-    ins_b = [_ChannelBuilder._fls_input(inp, channels, key) for inp in approx_b.inputs]
     out = []
     for i, inp in enumerate(ins_b):
         j = next((j for j, other in enumerate(ins_a) if other.signal is inp.signal and other.k == inp.k
