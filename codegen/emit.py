@@ -386,14 +386,25 @@ def _fls_input(i: int, inp: ir.FLSInput, t: Target) -> list[str]:
             "/* in [-1, 1], Q1.30 */"]
 
 
+def fls_work_member(name: str, owner: str | None) -> str:
+    """The member of the work union p_fls_work of an FLS: its own, or in the struct g_<owner> of an FLS
+    that lends its memberships and those that read them (live together)."""
+    return f"g_{owner}.{name}" if owner is not None else name
+
+
 def _fls_eval(op: ir.FLSEval, t: Target) -> str:
     f, p = op.fls, t.prefix
     work = t.fixed and t.sparse
-    lines = [f"    /* {op.comment}: {f.label} */", "    {", f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];"]
-    for i, inp in enumerate(f.inputs):
-        lines += _fls_input(i, inp, t)
+    lent, borrowed = work and f.lends_mf, work and f.mf_from is not None
+    lines = [f"    /* {op.comment}: {f.label} */", "    {"]
+    if not borrowed:
+        lines.append(f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];")
+        for i, inp in enumerate(f.inputs):
+            lines += _fls_input(i, inp, t)
     args = (f", z_{f.name}, z_{f.name}_idx" if f.store_zeta else f", {op.gain.c_name}" if op.gain is not None else "")
-    lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, x{args}{f', &{p}_fls_work.{f.name}' if work else ''});")
+    source = f"&{p}_fls_work.{fls_work_member(f.mf_owner, f.mf_owner)}" if borrowed else "x"
+    wp = f", &{p}_fls_work.{fls_work_member(f.name, f.mf_owner or (f.name if lent else None))}" if work else ""
+    lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, {source}{args}{wp});")
     lines.append("    }")
     return "\n".join(lines) + "\n\n"
 
