@@ -10,12 +10,14 @@ from codegen import pipeline
 from codegen.firmware import random_measurements
 from conftest import EXAMPLES, run_cli
 
-# The issue's budgets for Example 2's fixed-point sparse step: 7,200 Cortex-M3 instructions
-# (10% of the core at 1 kHz, QEMU -icount), 64,000 ATmega328P cycles (250 Hz, simavr), and
-# the ATmega328P protocol image within 1,536 bytes of static RAM. Both counts are exact and
-# repeatable (instruction counting, a cycle-accurate simulator), not timings.
-STEP_BUDGET = {"stm32f1": 7200, "atmega328p": 64000}
-AVR_STATIC_RAM = 1536
+# Budgets for Example 2's fixed-point sparse step, exact and repeatable counts (instruction counting, a
+# cycle-accurate simulator), not timings: issue 12's measured 6,100 Cortex-M3 instructions and 44,000
+# ATmega328P cycles (max) with about 5 % headroom, so that a change that costs more shows here (the issue's
+# targets, 4,000 and 30,000, are not met yet). The ATmega328P protocol image's RAM, static plus the step's
+# stack reserve, within issue 4's 1,292 + 575 bytes: the FLS work area is static on the AVR since issue 12
+# (288 bytes moved from the stack), so the static figure alone no longer says what the budget meant.
+STEP_BUDGET = {"stm32f1": 6400, "atmega328p": 46000}
+AVR_RAM_WITH_STACK = 1292 + 575
 
 
 @pytest.mark.slow
@@ -36,7 +38,7 @@ def test_bench_example2(target, tmp_path):
     assert bench["form"] == v["fixed_sparse"]["form"] == v["fixed_sparse"]["protocol_form"] == "fast"
     assert "| fixed_sparse | fast | 200 + 200" in proc.stdout
     assert 0 < bench["cycles_per_step_median"] <= bench["cycles_per_step_max"]
-    assert bench["cycles_per_step_median"] <= STEP_BUDGET[target]
+    assert bench["step_worst"] <= STEP_BUDGET[target]             # the worst step, recorded or drawn inputs
     # the load is the worst step (recorded or drawn inputs) plus the interrupts of one period
     assert bench["random_max"] > 0 and bench["variants"]["fixed_sparse"]["random_steps"] == 200
     assert bench["step_worst"] == max(bench["cycles_per_step_max"], bench["random_max"])
@@ -52,7 +54,7 @@ def test_bench_example2(target, tmp_path):
     if v["fixed_dense"]["fits"]:
         assert bench["cycles_per_step_median"] < v["fixed_dense"]["cycles_per_step_median"]
     if target == "atmega328p":
-        assert bench["ram_bytes"] <= AVR_STATIC_RAM          # the protocol image's static RAM
+        assert bench["ram_bytes"] + bench["stack_bytes"] <= AVR_RAM_WITH_STACK   # the protocol image's RAM
     assert "| fixed_sparse |" in proc.stdout
 
 
