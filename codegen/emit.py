@@ -386,24 +386,25 @@ def _fls_input(i: int, inp: ir.FLSInput, t: Target) -> list[str]:
             "/* in [-1, 1], Q1.30 */"]
 
 
-def fls_work_member(name: str, owner: str | None) -> str:
-    """The member of the work union p_fls_work of an FLS: its own, or in the struct g_<owner> of an FLS
-    that lends its memberships and those that read them (live together)."""
-    return f"g_{owner}.{name}" if owner is not None else name
+def _fls_work_member(f: ir.FLSPlan) -> str:
+    """The member of the work union p_fls_work that is f's work space: its own, or in the struct g_<owner>
+    when f lends its memberships or reads another FLS's (they live together)."""
+    owner = f.mf_owner or (f.name if f.lends_mf else None)
+    return f"g_{owner}.{f.name}" if owner is not None else f.name
 
 
 def _fls_eval(op: ir.FLSEval, t: Target) -> str:
     f, p = op.fls, t.prefix
     work = t.fixed and t.sparse
-    lent, borrowed = work and f.lends_mf, work and f.mf_from is not None
+    borrowed = work and f.mf_from is not None
     lines = [f"    /* {op.comment}: {f.label} */", "    {"]
     if not borrowed:
         lines.append(f"        {'int32_t' if t.fixed else t.real_t} x[{f.n_inputs}];")
         for i, inp in enumerate(f.inputs):
             lines += _fls_input(i, inp, t)
     args = (f", z_{f.name}, z_{f.name}_idx" if f.store_zeta else f", {op.gain.c_name}" if op.gain is not None else "")
-    source = f"&{p}_fls_work.{fls_work_member(f.mf_owner, f.mf_owner)}" if borrowed else "x"
-    wp = f", &{p}_fls_work.{fls_work_member(f.name, f.mf_owner or (f.name if lent else None))}" if work else ""
+    source = f"&{p}_fls_work.g_{f.mf_owner}.{f.mf_owner}" if borrowed else "x"
+    wp = f", &{p}_fls_work.{_fls_work_member(f)}" if work else ""
     lines.append(f"        {f.out.c_name} = {p}_fls_{f.name}(s, {source}{args}{wp});")
     lines.append("    }")
     return "\n".join(lines) + "\n\n"
