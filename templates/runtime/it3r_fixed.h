@@ -593,6 +593,14 @@ IT3R_AVR_INLINE static uint16_t it3r_round16(uint32_t v)
     return v >= 0xFFFF8000u ? (uint16_t)0xFFFFu : (uint16_t)((v + 0x8000u) >> 16);
 }
 
+/* v 2^-(k+1) rounded, saturated at 0xFFFF, 0 <= k <= 31 */
+IT3R_FOLD static uint16_t it3r_round_shr16(uint32_t v, uint8_t k)
+{
+    v >>= k;
+    v = (v >> 1) + (v & 1u);                        /* rounded: no wrap at 2^32 - 1 */
+    return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v;
+}
+
 /* v 2^-sh rounded, saturated at 0xFFFF (right shifts in byte steps first: cheap on 8-bit MCUs) */
 static uint16_t it3r_scale16(uint32_t v, int16_t sh)
 {
@@ -613,9 +621,7 @@ static uint16_t it3r_scale16(uint32_t v, int16_t sh)
         v >>= 8;
         k = (uint8_t)(k - 8u);
     }
-    v >>= k;
-    v = (v >> 1) + (v & 1u);                        /* rounded: no wrap at 2^32 - 1 */
-    return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v;
+    return it3r_round_shr16(v, k);
 }
 
 /* |x - c| of two Q1.30 values, Q2.30 */
