@@ -74,11 +74,9 @@ def shift_round(expr: str, n: int) -> str:
     return f"(({expr}) * (int64_t){2 ** (-n)})"
 
 
-def shift_round32(x: str, k: int) -> str:
-    """The int32 variable x shifted right by k >= 1 with round-half-up, without overflow."""
-    if k == 1:
-        return f"(({x} >> 1) + ({x} & 1))"
-    return f"((({x} >> {k - 1}) + 1) >> 1)"
+def shift_round32(p: str, x: str, k: int) -> str:
+    """The int32 variable x shifted right by k >= 1 with round-half-up, without overflow (p: the prefix)."""
+    return f"{p}_shr_round({x}, {k}u)"
 
 
 def indent(text: str, width: int) -> str:
@@ -178,11 +176,11 @@ def _clamp32(t: Target, x: str, n: int, lo: float, hi: float, frac: int) -> str:
     in int32 arithmetic: a left shift compares x with the bounds shifted back, so it cannot overflow."""
     qlo, qhi = _clamp_bounds(lo, hi, frac)
     if n > 0:
-        return f"{t.prefix}_clamp32({shift_round32(x, n)}, {qlo}, {qhi})"
+        return f"{t.prefix}_clamp32({shift_round32(t.prefix, x, n)}, {qlo}, {qhi})"
     if n == 0:
         return f"{t.prefix}_clamp32({x}, {qlo}, {qhi})"
     m = -n
-    return f"({x} > {qhi >> m} ? {qhi} : ({x} < {-((-qlo) >> m)} ? {qlo} : (int32_t)((uint32_t){x} << {m})))"
+    return f"({x} > {qhi >> m} ? {qhi} : ({x} < {-((-qlo) >> m)} ? {qlo} : (int32_t){t.prefix}_shl((uint32_t){x}, {m}u)))"
 
 
 def _term_interval(term: ir.Term) -> tuple[int, int]:
@@ -209,11 +207,18 @@ def _lincomb_fits_i32(op: ir.LinComb) -> bool:
 
 def _lincomb_term(term: ir.Term, p: str) -> tuple[bool, str, str]:
     """A term as (subtracted, int32 value, comment); a term shifted left (shift < 0) gives x itself."""
-    x = term.signal.c_name
-    note = f"   /* {term.name} = {real(term.coef)} */" if term.name else ""
+    x, text = term.signal.c_name, _term_note(term)
+    note = f"   /* {text} */" if text else ""
     if isinstance(term, ir.ProductTerm):
-        return term.k < 0, f"{p}_mulhi_xk({x}, {abs(term.k)}u)", note or f"   /* {real(term.coef)} */"
-    return term.sign < 0, shift_round32(x, term.shift) if term.shift > 0 else x, note
+        return term.k < 0, f"{p}_mulhi_xk({x}, {abs(term.k)}u)", note
+    return term.sign < 0, shift_round32(p, x, term.shift) if term.shift > 0 else x, note
+
+
+def _term_note(term: ir.Term) -> str:
+    """What a term's coefficient is, for a comment: "Kc[0] = 64", the value of a product's, or ""."""
+    if term.name:
+        return f"{term.name} = {real(term.coef)}"
+    return real(term.coef) if isinstance(term, ir.ProductTerm) else ""
 
 
 def _lincomb32(op: ir.LinComb, t: Target) -> str:
@@ -229,13 +234,40 @@ def _lincomb32(op: ir.LinComb, t: Target) -> str:
         lines.append(f"        {o.c_name} = {_clamp32(t, 'acc', op.shift, lo, hi, o.frac)};   "
                      f"/* {formats}, [{real(lo)}, {real(hi)}] */")
     elif op.shift > 0:        # |result| <= 2^30: no saturation
-        lines.append(f"        {o.c_name} = {shift_round32('acc', op.shift)};   /* {formats} */")
+        lines.append(f"        {o.c_name} = {shift_round32(p, 'acc', op.shift)};   /* {formats} */")
     elif op.shift == 0:
         lines.append(f"        {o.c_name} = acc;   /* {formats} */")
     else:
         lines.append(f"        {o.c_name} = {p}_sat_shl(acc, {-op.shift}u, s);   /* {formats} */")
     lines.append("    }")
     return "\n".join(lines) + "\n"
+
+
+def _int32_part(terms: tuple[ir.Term, ...]) -> list[ir.Term]:
+    """The terms summed in int32 ahead of the 64-bit accumulator, in their order: taken the narrowest
+    first while their sum fits int32 for every input (products and terms shifted right)."""
+    taken, lo, hi = set(), 0, 0
+    narrow = [i for i, term in enumerate(terms) if isinstance(term, ir.ProductTerm) or term.shift >= 0]
+    for i in sorted(narrow, key=lambda i: _term_interval(terms[i])[1] - _term_interval(terms[i])[0]):
+        tlo, thi = _term_interval(terms[i])
+        if I32_LO <= lo + tlo and hi + thi <= I32_HI:
+            taken.add(i)
+            lo, hi = lo + tlo, hi + thi
+    return [term for i, term in enumerate(terms) if i in taken]
+
+
+def _int32_sum(part: list[ir.Term], p: str) -> tuple[list[str], str]:
+    """The C lines summing ``part`` in int32 and the expression of the sum (a lone term added: itself)."""
+    if not part:
+        return [], ""
+    if len(part) == 1 and not _lincomb_term(part[0], p)[0]:
+        _, value, note = _lincomb_term(part[0], p)
+        return ([f"        /* {_term_note(part[0])} */"] if note else []), value
+    lines = ["        int32_t part = 0;   /* fits int32 for every input */"]
+    for term in part:
+        neg, value, note = _lincomb_term(term, p)
+        lines.append(f"        part {'-' if neg else '+'}= {value};{note}")
+    return lines, "part"
 
 
 def _lincomb(op: ir.LinComb, t: Target) -> str:
@@ -251,15 +283,28 @@ def _lincomb(op: ir.LinComb, t: Target) -> str:
         return _lincomb32(op, t)
     if not (_wide_shift_ok(op.shift) and all(isinstance(term, ir.ProductTerm) or term.shift >= -31 for term in op.terms)):
         return _lincomb64(op, t)
-    lines = [f"    /* {op.comment} */", "    {", f"        {p}_wide_t acc = {p}_wide0();   /* 64 bits: int32 words on AVR */"]
-    for term in op.terms:
+    part = _int32_part(op.terms)
+    rest = [term for term in op.terms if all(term is not q for q in part)]
+    summed, total = _int32_sum(part, p)
+    formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
+    lines = [f"    /* {op.comment} */", "    {"]
+    last = rest[0]
+    if part and len(rest) == 1 and op.clamp is None and op.shift <= 0 and (
+            isinstance(last, ir.ProductTerm) or last.shift >= 0):      # two int32 words: no 64-bit accumulator
+        neg, value, _ = _lincomb_term(last, p)
+        note = f", {_term_note(last)}" if _term_note(last) else ""
+        return "\n".join(lines + summed + [
+            f"        {o.c_name} = {p}_add_sat({total}, {value}, {int(neg)}u, {-op.shift}u, s);   /* {formats}{note} */",
+            "    }"]) + "\n"
+    lines += [f"        {p}_wide_t acc;   /* 64 bits: int32 words on AVR */", *summed,
+              f"        acc = {f'{p}_wide({total})' if total else f'{p}_wide0()'};"]
+    for term in rest:
         neg, value, note = _lincomb_term(term, p)
         if isinstance(term, ir.ShiftTerm) and term.shift < 0:
             call = f"{p}_wadd_shl(&acc, {value}, {-term.shift}u, {int(neg)}u)"
         else:
             call = f"{p}_w{'sub' if neg else 'add'}(&acc, {value})"
         lines.append(f"        {call};{note}")
-    formats = f"Q{op.acc_frac} to {format_name(o.frac)}"
     if op.clamp:
         qlo, qhi = _clamp_bounds(*op.clamp, o.frac)
         lines.append(f"        {o.c_name} = {p}_wclamp(acc, {op.shift}, {qlo}, {qhi});   "
@@ -326,13 +371,14 @@ def _add_const(op: ir.AddConst, t: Target) -> str:
     term = ShiftTerm(x, 1.0, "", 1, n)
     lo, hi = _term_interval(term)
     if n >= 0 and I32_LO <= lo + c and hi + c <= I32_HI:      # no saturation for any x: int32
-        value = x.c_name if n == 0 else shift_round32(x.c_name, n)
+        value = x.c_name if n == 0 else shift_round32(p, x.c_name, n)
         return f"    {o.c_name} = {value} + {c};   /* {op.comment} */\n"
-    add = (f"{p}_wadd_shl(&acc, {x.c_name}, {-n}u, 0u)" if n < 0
-           else f"{p}_wadd(&acc, {x.c_name if n == 0 else shift_round32(x.c_name, n)})")
+    if n >= 0:                # two int32 words
+        value = x.c_name if n == 0 else shift_round32(p, x.c_name, n)
+        return f"    {o.c_name} = {p}_add_sat({value}, {c}, 0u, 0u, s);   /* {op.comment} */\n"
     return "\n".join([f"    /* {op.comment} */", "    {", f"        {p}_wide_t acc = {p}_wide0();",
-                      f"        {add};", f"        {p}_wadd(&acc, {c});", f"        {o.c_name} = {p}_wsat(acc, 0, s);",
-                      "    }"]) + "\n"
+                      f"        {p}_wadd_shl(&acc, {x.c_name}, {-n}u, 0u);", f"        {p}_wadd(&acc, {c});",
+                      f"        {o.c_name} = {p}_wsat(acc, 0, s);", "    }"]) + "\n"
 
 
 def _clamp(op: ir.Clamp, t: Target) -> str:

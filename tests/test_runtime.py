@@ -158,12 +158,16 @@ def test_avr_products_give_the_portable_results(fixed_portable, fixed_avr_forms)
 def test_fixed_runtime_in_simavr(build, fixed_thin, small):
     """On the ATmega328P itself (simavr: 16-bit int, avr-gcc's products, tables in flash): the host's results,
     also in the small image (IT3R_SMALL_CODE: the helpers not inlined, their shifts not constants)."""
-    elf = compile_c(FIXED_TEST, build / f"fixed_avr_{int(small)}.elf", cc=CROSS["avr"],
-                    flags=[f"-DTHIN={SIMAVR_THIN}", *(["-DIT3R_SMALL_CODE"] if small else [])])
-    result = parse(emulators.run_simavr(elf, timeout_s=120))
+    sums, failures = {}, []
+    for part in (1, 2):                     # half of the functions per image: the flash holds no more
+        elf = compile_c(FIXED_TEST, build / f"fixed_avr_{int(small)}_{part}.elf", cc=CROSS["avr"],
+                        flags=[f"-DTHIN={SIMAVR_THIN}", f"-DPART={part}", *(["-DIT3R_SMALL_CODE"] if small else [])])
+        result = parse(emulators.run_simavr(elf, timeout_s=120))
+        sums.update(result.sums)
+        failures += result.failures
     host = fixed_thin[1]
-    assert result.sums == host.sums
-    assert result.failures == host.failures
+    assert sums == host.sums
+    assert failures == host.failures
 
 
 def test_contract_defines_are_checked(build):

@@ -42,23 +42,6 @@ IT3R_MAYBE_UNUSED static int32_t it3r_sat(int64_t v, it3r_state_t *s)
     return (int32_t)v;
 }
 
-/* v 2^m saturated to int32 (counted), 1 <= m <= 31: the compares on AVR, the int64 product elsewhere */
-IT3R_MAYBE_UNUSED static int32_t it3r_sat_shl(int32_t v, uint8_t m, it3r_state_t *s)
-{
-#if defined(__AVR__)
-    if (v > (int32_t)(IT3R_I32_MAX >> m)) {
-        s->overflow_count++;
-        return (int32_t)IT3R_I32_MAX;
-    }
-    if (v < (int32_t)(IT3R_I32_MIN >> m)) {
-        s->overflow_count++;
-        return (int32_t)IT3R_I32_MIN;
-    }
-    return (int32_t)((uint32_t)v << m);
-#else
-    return it3r_sat((int64_t)v * ((int64_t)1 << m), s);
-#endif
-}
 
 /* |v|, saturated (counted) for the one value without a positive counterpart */
 IT3R_MAYBE_UNUSED static int32_t it3r_abs(int32_t v, it3r_state_t *s)
@@ -91,6 +74,121 @@ static inline int32_t it3r_clamp32(int32_t v, int32_t lo, int32_t hi)
 #else
 #define IT3R_HALF(v) ((void)0)
 #endif
+
+/* inline wherever the caller's constants (shifts, bounds) fold, on every target (not in the small AVR image) */
+#if defined(__GNUC__) && !(defined(__AVR__) && defined(IT3R_SMALL_CODE))
+#define IT3R_FOLD __attribute__((always_inline)) inline
+#else
+#define IT3R_FOLD inline
+#endif
+
+/*
+ * Shifts of a 32-bit value by a constant: on AVR whole bytes first (moves: avr-gcc -Os shifts bit by
+ * bit otherwise, 7 cycles a place), IT3R_HALF keeping it from joining the shifts again. Same results.
+ */
+/* floor(v 2^-n), 0 <= n <= 31 */
+IT3R_FOLD static int32_t it3r_shr(int32_t v, uint8_t n)
+{
+#if defined(__AVR__)
+    if (n >= 16u) {
+        v >>= 16;
+        IT3R_HALF(v);
+        n = (uint8_t)(n - 16u);
+    }
+    if (n >= 8u) {
+        v >>= 8;
+        IT3R_HALF(v);
+        n = (uint8_t)(n - 8u);
+    }
+#endif
+    return v >> n;
+}
+
+/* v 2^-n rounded half up, 1 <= n <= 31, without overflow */
+IT3R_FOLD static int32_t it3r_shr_round(int32_t v, uint8_t n)
+{
+    if (n == 1u) {
+        return (v >> 1) + (v & 1);
+    }
+    return (it3r_shr(v, (uint8_t)(n - 1u)) + 1) >> 1;
+}
+
+/* v 2^m modulo 2^32, 0 <= m <= 31; 5 to 7 places beyond whole bytes as one byte more and 3 to 1 back */
+IT3R_FOLD static uint32_t it3r_shl(uint32_t v, uint8_t m)
+{
+#if defined(__AVR__)
+    if (m >= 16u) {
+        v <<= 16;
+        IT3R_HALF(v);
+        m = (uint8_t)(m - 16u);
+    }
+    if (m >= 8u) {
+        v <<= 8;
+        IT3R_HALF(v);
+        m = (uint8_t)(m - 8u);
+    }
+#if defined(__AVR_ARCH__)
+    if (m >= 5u) {
+        uint8_t e = (uint8_t)(v >> 24), k = (uint8_t)(8u - m);
+        v <<= 8;
+        __asm__("1: lsr %[e]\n\tror %D[v]\n\tror %C[v]\n\tror %B[v]\n\tror %A[v]\n\tdec %[k]\n\tbrne 1b"
+                : [v] "+r"(v), [e] "+r"(e), [k] "+d"(k));
+        return v;
+    }
+#endif
+#endif
+    return v << m;
+}
+
+/* v 2^m saturated to int32 (counted), 1 <= m <= 31: the compares on AVR, the int64 product elsewhere */
+IT3R_FOLD static int32_t it3r_sat_shl(int32_t v, uint8_t m, it3r_state_t *s)
+{
+#if defined(__AVR__)
+    if (v > (int32_t)(IT3R_I32_MAX >> m)) {
+        s->overflow_count++;
+        return (int32_t)IT3R_I32_MAX;
+    }
+    if (v < (int32_t)(IT3R_I32_MIN >> m)) {
+        s->overflow_count++;
+        return (int32_t)IT3R_I32_MIN;
+    }
+    return (int32_t)it3r_shl((uint32_t)v, m);
+#else
+    return it3r_sat((int64_t)v * ((int64_t)1 << m), s);
+#endif
+}
+
+/*
+ * (a + b) 2^m (sub = 0) or (a - b) 2^m (sub = 1), 0 <= m <= 31, saturated to int32 (counted): a linear
+ * combination of two int32 terms. On AVR without a 64-bit accumulator: the V flag of the last byte's
+ * add (subtract) is the signed overflow, and a sum beyond int32 has a's sign; int64_t elsewhere.
+ */
+IT3R_FOLD static int32_t it3r_add_sat(int32_t a, int32_t b, uint8_t sub, uint8_t m, it3r_state_t *s)
+{
+#if defined(__AVR_ARCH__)
+    uint32_t r = (uint32_t)a;
+    uint8_t over;
+    if (sub) {
+        __asm__("clr %[v]\n\tsub %A[r], %A[b]\n\tsbc %B[r], %B[b]\n\tsbc %C[r], %C[b]\n\tsbc %D[r], %D[b]\n\t"
+                "brvc 1f\n\tinc %[v]\n1:" : [r] "+r"(r), [v] "=&r"(over) : [b] "r"(b));
+    } else {
+        __asm__("clr %[v]\n\tadd %A[r], %A[b]\n\tadc %B[r], %B[b]\n\tadc %C[r], %C[b]\n\tadc %D[r], %D[b]\n\t"
+                "brvc 1f\n\tinc %[v]\n1:" : [r] "+r"(r), [v] "=&r"(over) : [b] "r"(b));
+    }
+    if (over) {
+        s->overflow_count++;
+        return a < 0 ? (int32_t)IT3R_I32_MIN : (int32_t)IT3R_I32_MAX;
+    }
+    return m ? it3r_sat_shl((int32_t)r, m, s) : (int32_t)r;
+#else
+    int64_t v = ((int64_t)a + (sub ? -(int64_t)b : (int64_t)b)) * ((int64_t)1 << m);
+    if (v > IT3R_I32_MAX || v < IT3R_I32_MIN) {
+        s->overflow_count++;
+        return v < 0 ? (int32_t)IT3R_I32_MIN : (int32_t)IT3R_I32_MAX;
+    }
+    return (int32_t)v;
+#endif
+}
 
 /*
  * a b exactly, 16x16->32 bits unsigned. On an AVR with MUL, inline: four MULs
@@ -272,14 +370,54 @@ IT3R_AVR_INLINE static uint32_t it3r_mulhi(uint32_t a, uint32_t b)
 }
 
 /*
+ * floor(a f 2^-24) for 0 <= f < 2^24, unsigned: on an AVR with MUL the 32x24-bit product in one asm
+ * block, twelve MULs (the 32x32 routine takes sixteen).
+ */
+IT3R_AVR_INLINE static uint32_t it3r_umul24hi(uint32_t a, uint32_t f)
+{
+#if defined(__GNUC__) && defined(__AVR_ARCH__) && defined(__AVR_HAVE_MUL__)
+    uint32_t r, l, t;
+    uint8_t z;
+    /* a f = bytes 0-2 of l, then r (bytes 3-6: the result); t: the partial products of the middle */
+    __asm__(
+        "clr %[z]"                 "\n\t"
+        "mul %A[a], %A[f]"         "\n\t" "movw %A[l], r0"   "\n\t"
+        "mul %B[a], %B[f]"         "\n\t" "mov %C[l], r0"    "\n\t" "mov %A[r], r1"    "\n\t"
+        "mul %B[a], %A[f]"         "\n\t" "add %B[l], r0"    "\n\t" "adc %C[l], r1" "\n\t" "adc %A[r], %[z]" "\n\t"
+        "mul %A[a], %B[f]"         "\n\t" "add %B[l], r0"    "\n\t" "adc %C[l], r1" "\n\t" "adc %A[r], %[z]" "\n\t"
+        "mul %C[a], %C[f]"         "\n\t" "mov %B[r], r0"    "\n\t" "mov %C[r], r1"    "\n\t"
+        "mul %D[a], %C[f]"         "\n\t" "add %C[r], r0"    "\n\t" "mov %D[r], r1" "\n\t" "adc %D[r], %[z]" "\n\t"
+        "mul %C[a], %A[f]"         "\n\t" "movw %A[t], r0"   "\n\t"
+        "mul %D[a], %B[f]"         "\n\t" "movw %C[t], r0"   "\n\t"
+        "mul %D[a], %A[f]"         "\n\t" "add %B[t], r0"    "\n\t" "adc %C[t], r1" "\n\t" "adc %D[t], %[z]" "\n\t"
+        "mul %C[a], %B[f]"         "\n\t" "add %B[t], r0"    "\n\t" "adc %C[t], r1" "\n\t" "adc %D[t], %[z]" "\n\t"
+        "add %C[l], %A[t]"         "\n\t" "adc %A[r], %B[t]" "\n\t" "adc %B[r], %C[t]" "\n\t"
+        "adc %C[r], %D[t]"         "\n\t" "adc %D[r], %[z]"  "\n\t"
+        "mul %A[a], %C[f]"         "\n\t" "movw %A[t], r0"   "\n\t"
+        "mul %B[a], %C[f]"         "\n\t" "add %B[t], r0"    "\n\t" "mov %C[t], r1" "\n\t" "adc %C[t], %[z]" "\n\t"
+        "add %C[l], %A[t]"         "\n\t" "adc %A[r], %B[t]" "\n\t" "adc %B[r], %C[t]" "\n\t"
+        "adc %C[r], %[z]"          "\n\t" "adc %D[r], %[z]"  "\n\t"
+        "clr r1"
+        : [r] "=&r"(r), [l] "=&r"(l), [t] "=&r"(t), [z] "=&r"(z)
+        : [a] "r"(a), [f] "r"(f));
+    return r;
+#else
+    return (uint32_t)(((uint64_t)a * f) >> 24);
+#endif
+}
+
+/*
  * floor(x k 2^-32) for a signal x and a constant k >= 0: floor(x_u k 2^-32) - k [x < 0] on AVR,
- * from two 16x16 products where a half of k is 0 (the tests fold): floor(floor(x_u k 2^-16) 2^-16)
+ * with fewer products where k has zero bytes (the tests fold): two 16x16 ones where a half of k is 0,
+ * floor(floor(x_u k 2^-16) 2^-16); the 32x24-bit one where its top or low byte is.
  */
 IT3R_AVR_INLINE static int32_t it3r_mulhi_xk(int32_t x, uint32_t k)
 {
 #if defined(__AVR__)
     uint32_t r = (k & 0xFFFFu) == 0u ? it3r_mulu32x16((uint32_t)x, (uint16_t)(k >> 16))
                : (k >> 16) == 0u     ? it3r_mulu32x16((uint32_t)x, (uint16_t)k) >> 16
+               : (k >> 24) == 0u     ? it3r_umul24hi((uint32_t)x, k) >> 8
+               : (k & 0xFFu) == 0u   ? it3r_umul24hi((uint32_t)x, k >> 8)
                                      : it3r_mulhi((uint32_t)x, k);
     if (x < 0) {
         r -= k;
@@ -290,12 +428,19 @@ IT3R_AVR_INLINE static int32_t it3r_mulhi_xk(int32_t x, uint32_t k)
 #endif
 }
 
-/* inline wherever the caller's constants (shifts, bounds) fold, on every target (not in the small AVR image) */
-#if defined(__GNUC__) && !(defined(__AVR__) && defined(IT3R_SMALL_CODE))
-#define IT3R_FOLD __attribute__((always_inline)) inline
+/* floor(v f 2^-24) for 0 <= f < 2^24: tanh's products by t = f 2^-23 (t 2^31, its Q0.31 form, has a zero low byte) */
+IT3R_AVR_INLINE static int32_t it3r_mul_f24(int32_t v, uint32_t f)
+{
+#if defined(__AVR__)
+    uint32_t r = it3r_umul24hi((uint32_t)v, f);
+    if (v < 0) {
+        r -= f << 8;
+    }
+    return (int32_t)r;
 #else
-#define IT3R_FOLD inline
+    return (int32_t)(((int64_t)v * (int64_t)f) >> 24);
 #endif
+}
 
 /*
  * A 64-bit intermediate (linear-combination accumulator, product of two
@@ -324,6 +469,19 @@ IT3R_FOLD static it3r_wide_t it3r_wide0(void)
     return w;
 #else
     return 0;
+#endif
+}
+
+/* t as a wide value */
+IT3R_FOLD static it3r_wide_t it3r_wide(int32_t t)
+{
+#if defined(__AVR__)
+    it3r_wide_t w;
+    w.hi = t >> 31;
+    w.lo = (uint32_t)t;
+    return w;
+#else
+    return t;
 #endif
 }
 
@@ -423,8 +581,8 @@ IT3R_FOLD static void it3r_wadd_shl(it3r_wide_t *w, int32_t x, uint8_t m, uint8_
     }
 #endif
 #if defined(__AVR__)
-    int32_t th = x >> (32u - m);
-    uint32_t tl = (uint32_t)x << m;
+    int32_t th = it3r_shr(x, (uint8_t)(32u - m));
+    uint32_t tl = it3r_shl((uint32_t)x, m);
 #if defined(__AVR_ARCH__)
     if (neg) {
         IT3R_W64("sub", "sbc", w->hi, w->lo, th, tl);
@@ -517,7 +675,7 @@ IT3R_FOLD static uint8_t it3r_wround(it3r_wide_t w, uint8_t sh, int32_t *r)
     int32_t hi = w.hi;
     uint32_t lo = w.lo;
     if (sh > 32u) {                              /* |w| < 2^62: |w 2^-sh| < 2^30 */
-        *r = (hi + ((int32_t)1 << (sh - 33u))) >> (sh - 32u);
+        *r = it3r_shr(hi + ((int32_t)1 << (sh - 33u)), (uint8_t)(sh - 32u));
         return 0;
     }
     lo += (uint32_t)1 << (sh - 1u);
@@ -546,7 +704,7 @@ IT3R_FOLD static uint8_t it3r_wround_shl(it3r_wide_t w, uint8_t m, int32_t *r)
 #if defined(__AVR__)
     int32_t v = (int32_t)w.lo;
     if (w.hi == (v >> 31) && v <= (int32_t)2147483647 >> m && v >= ((int32_t)-2147483647 - 1) >> m) {
-        *r = (int32_t)((uint32_t)v << m);
+        *r = (int32_t)it3r_shl((uint32_t)v, m);
         return 0;
     }
     *r = w.hi < 0 ? (int32_t)IT3R_I32_MIN : (int32_t)IT3R_I32_MAX;   /* w 2^m beyond int32: by its sign */
@@ -762,11 +920,6 @@ static IT3R_ROM int32_t it3r_tanh_slope[129] = {
 39, 34, 30,
 };
 
-/* v t 2^-31 for t in Q0.31, t >= 0 */
-static int32_t it3r_mult(int32_t v, int32_t t)
-{
-    return it3r_mulhi_xk(v, (uint32_t)t) * 2;
-}
 
 /*
  * tanh(x), x in Q4.27, result Q1.30: cubic Hermite interpolation of the table
@@ -776,20 +929,21 @@ static int32_t it3r_mult(int32_t v, int32_t t)
 static int32_t it3r_tanh(int32_t x)
 {
     uint32_t ax = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
-    int32_t t, y0, y1, m0, m1, c2, c3, y;
+    uint32_t f;
+    int32_t y0, y1, m0, m1, c2, c3, y;
     uint8_t idx;
     if (ax >= 1073741824u) {
         return x < 0 ? -(int32_t)IT3R_ONE : (int32_t)IT3R_ONE;
     }
-    idx = (uint8_t)(ax >> 23);                       /* x 16 = idx + t */
-    t = (int32_t)((ax << 9) >> 1);             /* Q0.31 */
+    idx = (uint8_t)((uint8_t)(ax >> 24) * 2u + (uint8_t)((uint8_t)(ax >> 16) >> 7));   /* x 16 = idx + t: bits 23-29 */
+    f = ax & 0x7FFFFFu;                              /* t = f 2^-23 */
     y0 = IT3R_ROM_I32(&it3r_tanh_table[idx]);
     y1 = IT3R_ROM_I32(&it3r_tanh_table[idx + 1u]);
     m0 = IT3R_ROM_I32(&it3r_tanh_slope[idx]);
     m1 = IT3R_ROM_I32(&it3r_tanh_slope[idx + 1u]);
     c2 = 3 * (y1 - y0) - 2 * m0 - m1;
     c3 = 2 * (y0 - y1) + m0 + m1;
-    y = y0 + it3r_mult(m0 + it3r_mult(c2 + it3r_mult(c3, t), t), t);
+    y = y0 + 2 * it3r_mul_f24(m0 + 2 * it3r_mul_f24(c2 + 2 * it3r_mul_f24(c3, f), f), f);   /* v t = 2 floor(v f 2^-24) */
     return x < 0 ? -y : y;
 }
 

@@ -10,7 +10,8 @@
  * MAX_FAIL_LINES per function), "sum <function> <hex>" per function (a hash of its results: the
  * same in every build), "worst <what>: <value>" lines, then "checks N failures M"; exit status 1
  * on a failure.
- * THIN=n makes every sweep 2^n times sparser (for simavr).
+ * THIN=n makes every sweep 2^n times sparser (for simavr); PART=1 or 2 runs one half of the
+ * functions (the ATmega328P's flash holds half of them at a time), the other half not compiled in.
  */
 #include <float.h>
 #include <math.h>
@@ -25,6 +26,12 @@
 #define THIN 0
 #endif
 #define MAX_FAIL_LINES 5000u                /* per function */
+#if defined(PART)
+#pragma GCC diagnostic ignored "-Wunused-function"   /* the other half's cases */
+#define HALF(n) (PART == (n))
+#else
+#define HALF(n) 1
+#endif
 
 typedef struct {
     uint32_t overflow_count;
@@ -295,6 +302,15 @@ static void test_clamp64(void)
 
 /* ---- products ------------------------------------------------------------------------------- */
 
+/* a 2^-n rounded half up, n = 1 .. 31 (b picks n; shr and shl are in it and in sat_shl) */
+static void case_shr_round(uint32_t a, uint32_t b)
+{
+    uint8_t n = (uint8_t)(1u + b % 31u);
+    int32_t got = it3r_shr_round((int32_t)a, n), want = ((int32_t)a >> n) + (((int32_t)a >> (n - 1u)) & 1);
+    mix((uint32_t)got);
+    check(got == want, "rounded", (int32_t)a, n, got, want);
+}
+
 /* v 2^m saturated and counted, m = 1 .. 31 (b picks m) */
 static void case_sat_shl(uint32_t a, uint32_t b)
 {
@@ -305,6 +321,19 @@ static void case_sat_shl(uint32_t a, uint32_t b)
     int32_t got = it3r_sat_shl((int32_t)a, m, &st);
     mix((uint32_t)got);
     check(got == want && st.overflow_count == (uint32_t)(want != v), "saturated, counted", (int32_t)a, m, got, want);
+}
+
+/* (a + b) 2^m or (a - b) 2^m saturated and counted (b picks sub and m = 0 .. 31) */
+static void case_add_sat(uint32_t a, uint32_t b)
+{
+    it3r_state_t st = {0};
+    uint8_t sub = (uint8_t)(b & 1u), m = (uint8_t)((b >> 1) % 32u);
+    int64_t v = ((int64_t)(int32_t)a + (sub ? -(int64_t)(int32_t)b : (int64_t)(int32_t)b)) * ((int64_t)1 << m);
+    int32_t want = v > INT32_MAX ? INT32_MAX : (v < INT32_MIN ? INT32_MIN : (int32_t)v);
+    int32_t got = it3r_add_sat((int32_t)a, (int32_t)b, sub, m, &st);
+    mix((uint32_t)got);
+    check(got == want && st.overflow_count == (uint32_t)(want != v), "saturated, counted", (int32_t)a, (int32_t)b,
+          got, want);
 }
 
 static void case_umul16(uint32_t a, uint32_t b)
@@ -365,12 +394,20 @@ static void case_mulhi(uint32_t a, uint32_t b)
     check(got == want, "floor", a, b, got, (int64_t)want);
 }
 
-static void case_mulhi_xk(uint32_t x, uint32_t k)
+static void case_mulhi_xk1(uint32_t x, uint32_t k)
 {
     int32_t got = it3r_mulhi_xk((int32_t)x, k);
     int64_t want = ((int64_t)(int32_t)x * (int64_t)k) >> 32;
     mix((uint32_t)got);
     check(got == want, "floor", (int32_t)x, k, got, want);
+}
+
+/* k, and k with a zero top or low byte (the AVR's 32x24-bit forms) */
+static void case_mulhi_xk(uint32_t x, uint32_t k)
+{
+    case_mulhi_xk1(x, k);
+    case_mulhi_xk1(x, k >> 8);
+    case_mulhi_xk1(x, k & 0xFFFFFF00u);
 }
 
 static uint32_t mulhi3_deficit;
@@ -386,13 +423,13 @@ static void case_mulhi3(uint32_t a, uint32_t b)
     }
 }
 
-static void case_mult(uint32_t v, uint32_t t)
+static void case_mul_f24(uint32_t v, uint32_t f)
 {
-    int32_t tt = (int32_t)(t & 0x7FFFFFFFu);               /* t in Q0.31, [0, 1) */
-    int32_t got = it3r_mult((int32_t)v, tt);
-    int64_t want = (((int64_t)(int32_t)v * tt) >> 32) * 2;
+    uint32_t ff = f & 0xFFFFFFu;                           /* [0, 2^24) */
+    int32_t got = it3r_mul_f24((int32_t)v, ff);
+    int64_t want = ((int64_t)(int32_t)v * (int64_t)ff) >> 24;
     mix((uint32_t)got);
-    check(got == want, "2 floor(v t 2^-32)", (int32_t)v, tt, got, want);
+    check(got == want, "floor(v f 2^-24)", (int32_t)v, ff, got, want);
 }
 
 /* ---- 16-bit rounding, distances, normalisation ---------------------------------------------- */
@@ -794,31 +831,37 @@ int main(void)
     UCSR0B = (uint8_t)(1u << TXEN0);
     stdout = &uart;
 #endif
-    test_sat();
-    test_abs();
-    test_clamp64();
-    run("umul16", sweep16x16, case_umul16);
-    run("sat_shl", sweep32x32, case_sat_shl);
-    run("mul_su", sweep16x16, case_mul_su);
-    run("mulu16", sweep16x16, case_mulu16);
-    run("mulu32x16", sweep32x16, case_mulu32x16);
-    run("muls32x16", sweep32x16, case_muls32x16);
-    run("mul48", sweep32x16, case_mul48);
-    run("mulhi", sweep32x32, case_mulhi);
-    run("mulhi_xk", sweep32x32, case_mulhi_xk);
-    run("mulhi3", sweep32x32, case_mulhi3);
-    worst("mulhi3 floor - result", mulhi3_deficit);
-    run("mult", sweep32x32, case_mult);
-    test_round16();
-    test_scale16();
-    run("dist", sweep32x32, case_dist);
-    test_norm();
-    test_recip_norm();
-    test_recip();
-    test_tanh();
-    run("acc", sweep32x16, case_acc);
-    run("wmul", sweep32x32, case_wmul);
-    run("wsum", sweep32x32, case_wsum);
+    if (HALF(1)) {
+        test_sat();
+        test_abs();
+        test_clamp64();
+        run("umul16", sweep16x16, case_umul16);
+        run("shr_round", sweep32x32, case_shr_round);
+        run("sat_shl", sweep32x32, case_sat_shl);
+        run("add_sat", sweep32x32, case_add_sat);
+        run("mul_su", sweep16x16, case_mul_su);
+        run("mulu16", sweep16x16, case_mulu16);
+        run("mulu32x16", sweep32x16, case_mulu32x16);
+        run("muls32x16", sweep32x16, case_muls32x16);
+        run("mul48", sweep32x16, case_mul48);
+    }
+    if (HALF(2)) {
+        run("mulhi", sweep32x32, case_mulhi);
+        run("mulhi_xk", sweep32x32, case_mulhi_xk);
+        run("mulhi3", sweep32x32, case_mulhi3);
+        worst("mulhi3 floor - result", mulhi3_deficit);
+        run("mul_f24", sweep32x32, case_mul_f24);
+        test_round16();
+        test_scale16();
+        run("dist", sweep32x32, case_dist);
+        test_norm();
+        test_recip_norm();
+        test_recip();
+        test_tanh();
+        run("acc", sweep32x16, case_acc);
+        run("wmul", sweep32x32, case_wmul);
+        run("wsum", sweep32x32, case_wsum);
+    }
     printf("checks %lu failures %lu\n", (unsigned long)n_checks, (unsigned long)n_failures);
 #if defined(__AVR_ARCH__)
     halt();
