@@ -212,8 +212,8 @@ def test_example2_avr_image_runs_in_qemu(example2_bench_image):
 def test_one_bit_rounding_shift_cannot_overflow(tmp_path):
     """x shifted right by one bit with round-half-up, as the generated C writes it, for every int32 x.
 
-    The form ((x >> 0) + 1) >> 1 overflows at INT32_MAX; the C uses
-    (x >> 1) + (x & 1). Checked under -fsanitize=undefined at the edges and at
+    The form ((x >> 0) + 1) >> 1 overflows at INT32_MAX; the C's shr_round(x, 1)
+    is (x >> 1) + (x & 1). Checked under -fsanitize=undefined at the edges and at
     random values against floor((x + 1) / 2) in 64 bits.
     """
     import re
@@ -221,13 +221,12 @@ def test_one_bit_rounding_shift_cannot_overflow(tmp_path):
     plan, _ = _generate(tmp_path, cfg, build_scenario(cfg, duration=0.05), "pr")
     text = (tmp_path / "gen" / "pr_controller.c").read_text()
     assert ">> 0) + 1)" not in text
-    m = re.search(r"\(\((\S+) >> 1\) \+ \(\1 & 1\)\)", text)
-    assert m, "no one-bit rounding shift in the generated C"
-    form = m.group(0).replace(m.group(1), "x")
+    assert re.search(r"pr_shr_round\([^;]*, 1u\)", text), "no one-bit rounding shift in the generated C"
     (tmp_path / "shift.c").write_text(f"""
 #include <stdint.h>
 #include <stdio.h>
-static int32_t round1(int32_t x) {{ return {form}; }}
+#include "pr_controller.c"
+static int32_t round1(int32_t x) {{ return pr_shr_round(x, 1u); }}
 int main(void)
 {{
     int32_t edges[] = {{ INT32_MAX, INT32_MAX - 1, INT32_MIN, INT32_MIN + 1, -3, -2, -1, 0, 1, 2, 3 }};
@@ -241,8 +240,8 @@ int main(void)
 }}
 """)
     exe = tmp_path / "shift"
-    subprocess.run(["gcc", "-std=c99", "-O1", "-fsanitize=undefined", "-fno-sanitize-recover", str(tmp_path / "shift.c"),
-                    "-o", str(exe)], check=True)
+    subprocess.run(["gcc", "-std=c99", "-O1", "-fsanitize=undefined", "-fno-sanitize-recover", f"-I{tmp_path / 'gen'}",
+                    str(tmp_path / "shift.c"), "-o", str(exe)], check=True)
     assert subprocess.run([str(exe)]).returncode == 0
 
 

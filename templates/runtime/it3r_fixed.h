@@ -74,6 +74,8 @@ static inline int32_t it3r_clamp32(int32_t v, int32_t lo, int32_t hi)
 #else
 #define IT3R_HALF(v) ((void)0)
 #endif
+/* v as computed, not joined with the operations after it (avr-gcc would undo a cheaper form); no result changes */
+#define IT3R_KEEP(v) IT3R_HALF(v)
 
 /* inline wherever the caller's constants (shifts, bounds) fold, on every target (not in the small AVR image) */
 #if defined(__GNUC__) && !(defined(__AVR__) && defined(IT3R_SMALL_CODE))
@@ -84,7 +86,7 @@ static inline int32_t it3r_clamp32(int32_t v, int32_t lo, int32_t hi)
 
 /*
  * Shifts of a 32-bit value by a constant: on AVR whole bytes first (moves: avr-gcc -Os shifts bit by
- * bit otherwise, 7 cycles a place), IT3R_HALF keeping it from joining the shifts again. Same results.
+ * bit otherwise, 7 cycles a place), IT3R_KEEP keeping it from joining the shifts again. Same results.
  */
 /* floor(v 2^-n), 0 <= n <= 31 */
 IT3R_FOLD static int32_t it3r_shr(int32_t v, uint8_t n)
@@ -92,12 +94,12 @@ IT3R_FOLD static int32_t it3r_shr(int32_t v, uint8_t n)
 #if defined(__AVR__)
     if (n >= 16u) {
         v >>= 16;
-        IT3R_HALF(v);
+        IT3R_KEEP(v);
         n = (uint8_t)(n - 16u);
     }
     if (n >= 8u) {
         v >>= 8;
-        IT3R_HALF(v);
+        IT3R_KEEP(v);
         n = (uint8_t)(n - 8u);
     }
 #endif
@@ -119,12 +121,12 @@ IT3R_FOLD static uint32_t it3r_shl(uint32_t v, uint8_t m)
 #if defined(__AVR__)
     if (m >= 16u) {
         v <<= 16;
-        IT3R_HALF(v);
+        IT3R_KEEP(v);
         m = (uint8_t)(m - 16u);
     }
     if (m >= 8u) {
         v <<= 8;
-        IT3R_HALF(v);
+        IT3R_KEEP(v);
         m = (uint8_t)(m - 8u);
     }
 #if defined(__AVR_ARCH__)
@@ -930,7 +932,7 @@ static int32_t it3r_tanh(int32_t x)
 {
     uint32_t ax = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
     uint32_t f;
-    int32_t y0, y1, m0, m1, c2, c3, y;
+    int32_t y0, y1, m0, m1, d, d2, c2, c3, y;
     uint8_t idx;
     if (ax >= 1073741824u) {
         return x < 0 ? -(int32_t)IT3R_ONE : (int32_t)IT3R_ONE;
@@ -941,8 +943,11 @@ static int32_t it3r_tanh(int32_t x)
     y1 = IT3R_ROM_I32(&it3r_tanh_table[idx + 1u]);
     m0 = IT3R_ROM_I32(&it3r_tanh_slope[idx]);
     m1 = IT3R_ROM_I32(&it3r_tanh_slope[idx + 1u]);
-    c2 = 3 * (y1 - y0) - 2 * m0 - m1;
-    c3 = 2 * (y0 - y1) + m0 + m1;
+    d = y1 - y0;
+    d2 = d * 2;
+    IT3R_KEEP(d2);                                   /* 3 d as d + 2 d: avr-gcc calls libgcc for 3 d */
+    c2 = d + d2 - 2 * m0 - m1;
+    c3 = m0 + m1 - d2;
     y = y0 + 2 * it3r_mul_f24(m0 + 2 * it3r_mul_f24(c2 + 2 * it3r_mul_f24(c3, f), f), f);   /* v t = 2 floor(v f 2^-24) */
     return x < 0 ? -y : y;
 }
