@@ -848,7 +848,7 @@ IT3R_AVR_INLINE static uint32_t it3r_recip_norm(uint32_t m)
 }
 
 /* 2^shift / d for d > 0, saturated to int32 */
-IT3R_MAYBE_UNUSED static int32_t it3r_recip(int32_t d, int8_t shift, it3r_state_t *s)
+IT3R_FOLD static int32_t it3r_recip(int32_t d, int8_t shift, it3r_state_t *s)
 {
     uint32_t m = (uint32_t)d;
     int16_t k;
