@@ -260,8 +260,8 @@ def _int32_sum(part: list[ir.Term], p: str) -> tuple[list[str], str]:
     """The C lines summing ``part`` in int32 and the expression of the sum (a lone term added: itself)."""
     if not part:
         return [], ""
-    if len(part) == 1 and not _lincomb_term(part[0], p)[0]:
-        _, value, note = _lincomb_term(part[0], p)
+    neg, value, note = _lincomb_term(part[0], p)
+    if len(part) == 1 and not neg:
         return ([f"        /* {_term_note(part[0])} */"] if note else []), value
     lines = ["        int32_t part = 0;   /* fits int32 for every input */"]
     for term in part:
@@ -370,11 +370,10 @@ def _add_const(op: ir.AddConst, t: Target) -> str:
     n, c, p = x.frac - o.frac, q_literal(op.value, o.frac), t.prefix
     term = ShiftTerm(x, 1.0, "", 1, n)
     lo, hi = _term_interval(term)
-    if n >= 0 and I32_LO <= lo + c and hi + c <= I32_HI:      # no saturation for any x: int32
+    if n >= 0:
         value = x.c_name if n == 0 else shift_round32(p, x.c_name, n)
-        return f"    {o.c_name} = {value} + {c};   /* {op.comment} */\n"
-    if n >= 0:                # two int32 words
-        value = x.c_name if n == 0 else shift_round32(p, x.c_name, n)
+        if I32_LO <= lo + c and hi + c <= I32_HI:      # no saturation for any x: int32
+            return f"    {o.c_name} = {value} + {c};   /* {op.comment} */\n"
         return f"    {o.c_name} = {p}_add_sat({value}, {c}, 0u, 0u, s);   /* {op.comment} */\n"
     return "\n".join([f"    /* {op.comment} */", "    {", f"        {p}_wide_t acc = {p}_wide0();",
                       f"        {p}_wadd_shl(&acc, {x.c_name}, {-n}u, 0u);", f"        {p}_wadd(&acc, {c});",
