@@ -44,7 +44,7 @@ def fls_output_error(theta_bound: float, zeta_error: float, n_inputs: int, out_l
     return theta_bound * zeta_error + 2 ** n_inputs * out_lsb
 
 
-def fls_zeta_error(fls, t_frac: int, levels=None, weights=None) -> float:
+def fls_zeta_error(fls, t_frac: int, levels=None, weights=None, d_shift: int | None = None) -> float:
     """Bound on sum_k |zeta_k(C) - zeta_k| over the firing rules of one evaluation.
 
     First-order worst case over every rounding of the 16-bit evaluation
@@ -52,7 +52,7 @@ def fls_zeta_error(fls, t_frac: int, levels=None, weights=None) -> float:
     of Q0.16), at the secondary ``levels`` with ``weights`` the C evaluates
     (default the FLS's own; lower.sparse_levels): the memberships (scaled by 2^k_i, k_i <= k_max) and the cuts,
     the firing products, r fb, the 16-bit weights / D(s), the rounding of
-    zeta itself. The sums of the cuts are at least s_min = (1 - beta_max) / 2
+    zeta itself, and with ``d_shift`` (the sparse C) the floor of D(s) = (sum fa)(sum fb) 2^-d_shift. The sums of the cuts are at least s_min = (1 - beta_max) / 2
     (the larger upper MF of an input is at least 1/2 after scaling).
     """
     eps = 2.0 ** -(MF_BITS + 1)
@@ -74,7 +74,9 @@ def fls_zeta_error(fls, t_frac: int, levels=None, weights=None) -> float:
     z_r = 4 * eps * q_levels * w_max / (1.0 - beta_max) ** n   # r rounded to 16 bits, one exponent
     z_zeta = 2 ** (n + 1) * eps                                # zeta rounded to Q0.16
     z_recip = RECIP_REL_ERROR                                  # weight / D(s), relative
-    return z_cut + z_kron + z_rb + z_r + z_zeta + z_recip
+    # D(s) of the two sides floored (< 1 unit of 2^(d_shift - 32) each), D(s) >= 2 s_min^n: relative
+    z_d = 2.0 ** (d_shift - 32) / s_min ** n if d_shift is not None else 0.0
+    return z_cut + z_kron + z_rb + z_r + z_zeta + z_recip + z_d
 
 
 def min_upper_membership(fls) -> list[float]:

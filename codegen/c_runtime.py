@@ -25,7 +25,7 @@ TANH_MAX = 8.0                # tanh(x) = sign(x) beyond |x| = 8 (error < 2.3e-7
 TANH_SEGMENTS_PER_UNIT = 16   # table step h = 1/16
 TANH_X_FRAC = 31 - int(TANH_MAX).bit_length()   # tanh's argument: Q4.27
 TANH_ERROR_BOUND = 5e-7       # Hermite h^4/384 max|f''''| + tail 1 - tanh(8), rounded up
-RECIP_REL_ERROR = 2.0 ** -27  # Newton-Raphson from 48/17 - 32/17 m: two steps in Q1.15, one in Q1.31
+RECIP_REL_ERROR = 2.0 ** -20  # y0 (1 + e + e^2) from a 64-entry seed: e^3 < 4.7e-7, with the roundings
 
 _BEGIN = "/* it3gen: begin runtime */\n"
 _END = "/* it3gen: end runtime */\n"

@@ -128,6 +128,7 @@ class FLSPlan:
     t_frac: int               # format of |x - c| / w, a multiple of 8
     n_b: int                  # the firing products are formed over inputs 0..n-n_b-1 and n-n_b..n-1
     level_headroom: int       # each level's contribution to zeta (Q0.32) is shifted right by this
+    d_shift: int              # sparse: D(s) = (sum fa)(sum fb) 2^-d_shift per side (lower.d_shift)
     zeta_error: float         # bound on sum over the firing rules of |zeta_C - zeta| (bounds.fls_zeta_error)
     out: Signal               # theta . zeta (18): â, or b̂ before its b_min clamp
     max_active: int

@@ -405,7 +405,8 @@ class _ChannelBuilder:
         inv_wl = tuple(1.0 / float(w) for ws in f.lower_width for w in ws)
         t_frac = _t_frac(f, approx.cfg.key)
         iw_frac = t_frac + 2
-        zeta_error = bounds.fls_zeta_error(f, t_frac, levels, weights)
+        dk = d_shift(f.n_inputs) if self.context.fls_eval == "sparse" and f.n_inputs > 1 else None
+        zeta_error = bounds.fls_zeta_error(f, t_frac, levels, weights, dk)
         theta_bound = max(abs(lo), abs(hi))
         out_name = "a_hat" if function == "a" else "b_hat_raw"      # b̂ is clamped to |b̂| >= b_min afterwards
         out = Signal(f"c{self.c}_{out_name}", f"v_c{self.c}_{out_name}", theta_bound, theta_frac, "declared", None,
@@ -430,7 +431,7 @@ class _ChannelBuilder:
             weight_q=tuple(q_literal(v, WEIGHT_FRAC) for v in weight),
             inputs=tuple(self._fls_input(inp, channels, f"{approx.cfg.key}.inputs[{i}].scale")
                          for i, inp in enumerate(approx.inputs)), theta=theta,
-            iw_frac=iw_frac, t_frac=t_frac, n_b=f.n_inputs // 2, level_headroom=LEVEL_HEADROOM,
+            iw_frac=iw_frac, t_frac=t_frac, n_b=f.n_inputs // 2, level_headroom=LEVEL_HEADROOM, d_shift=d_shift(f.n_inputs),
             zeta_error=zeta_error, out=out,
             max_active=f.n_rules if self.context.fls_eval == "dense" else 2 ** f.n_inputs,
             update=update, update_shift=update_shift, lends_mf=lends_mf, mf_from=mf_from, mf_owner=mf_owner)
@@ -511,6 +512,12 @@ def increment_format(gain: _Format, theta_frac: int, key: str) -> tuple[_Format,
     if 8 < x < 16:
         x = 8
     return replace(gain, frac=theta_frac + x), x
+
+
+def d_shift(n_inputs: int) -> int:
+    """The sparse C's D(s) = (sum fa)(sum fb) 2^-d_shift per side, floored: 8 up to 7 inputs (whole-byte
+    shifts, < 2^(24 + n) fits 32 bits), else n + 1 (Q(n+1).(31-n), from the 64-bit product)."""
+    return 8 if n_inputs <= 7 else n_inputs + 1
 
 
 def sparse_levels(fls) -> tuple[np.ndarray, np.ndarray]:

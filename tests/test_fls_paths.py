@@ -6,7 +6,8 @@ at random inputs and consequents must stay within the plan's stated bound
 (FLSPlan.zeta_error, bounds.fls_zeta_error; docs/fixed-point.md, "Precision
 of the FLS"). The configs cover the one-input closed form (one level at
 s = sum_q w_q s_q, lower.sparse_levels) with uniform and non-uniform sets and
-slices, and the general path of 2 and 3 inputs with non-uniform widths;
+slices, and the general path of 2 and 3 inputs with non-uniform widths and of 8
+(D(s) from the 64-bit product);
 with the memberships of a read by b (the same signal, scale and sets) and not.
 """
 
@@ -68,8 +69,18 @@ upper_width = [[0.95, 1.0, 0.85], [0.9, 0.5, 0.55, 0.5]]
 sigma = [[0.15, 0.35], [0.5, 0.9]]
 """
 
+# eight inputs of two sets: D(s) from the 64-bit product at Q9.23 (lower.d_shift), not mul_sums
+FLS_A_EIGHT = """
+[channel.fls_a]
+kind = "type3"
+inputs = [""" + ", ".join(f"{{ state = {i % 2}, scale = {0.5 + 0.1 * i:.1f} }}" for i in range(8)) + """]
+sets = 2
+sigma = [[0.2, 0.4], [0.6, 0.8]]
+"""
+
 CASES = {
     "b_uniform": (None, FLS_B_UNIFORM),
+    "a_eight_inputs": (FLS_A_EIGHT, None),
     "b_nonuniform": (FLS_A_TWO, FLS_B_NONUNIFORM),
     "a_three_inputs": (FLS_A_THREE, None),
 }

@@ -168,7 +168,7 @@ def test_fixed_runtime_in_simavr(build, fixed_thin, small):
 
 def test_contract_defines_are_checked(build):
     """A runtime stated with the wrong tanh format or a tighter reciprocal bound fails the test program."""
-    wrong = contract(TANH_X_FRAC=c_runtime.TANH_X_FRAC + 1, RECIP_REL_ERROR=2.0 ** -29)
+    wrong = contract(TANH_X_FRAC=c_runtime.TANH_X_FRAC + 1, RECIP_REL_ERROR=2.0 ** -23)
     exe = compile_c(FIXED_TEST, build / "fixed_wrong", flags=[f"-DTHIN={SIMAVR_THIN}"], defines=wrong)
     _, result = run_host(exe, complete=False)
     failed = {f.name for f in result.failures}

@@ -9,7 +9,7 @@
  * avr-gcc, the strict warning flags). docs/fixed-point.md describes the arithmetic.
  *
  * The includer defines it3r_state_t, a struct with a `uint32_t overflow_count`
- * (every saturation counts there), and may define IT3R_ROM / IT3R_ROM_I32 to put the
+ * (every saturation counts there), and may define IT3R_ROM / IT3R_ROM_U16 / IT3R_ROM_I32 to put the
  * tables in flash (the generated header does, for AVR).
  */
 #ifndef IT3R_FIXED_H
@@ -19,6 +19,7 @@
 
 #ifndef IT3R_ROM
 #define IT3R_ROM const
+#define IT3R_ROM_U16(ptr) (*(ptr))
 #define IT3R_ROM_I32(ptr) (*(ptr))
 #endif
 
@@ -123,6 +124,31 @@ __attribute__((always_inline)) static inline uint32_t it3r_umul16(uint16_t a, ui
 }
 #else
 static inline uint32_t it3r_umul16(uint16_t a, uint16_t b)
+{
+    return (uint32_t)a * b;
+}
+#endif
+
+/* a b exactly, 8x16->24 bits unsigned: two MULs on an AVR with MUL */
+#if defined(__GNUC__) && defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+__attribute__((always_inline)) static inline uint32_t it3r_umul8x16(uint8_t a, uint16_t b)
+{
+    uint32_t r;
+    __asm__(
+        "mul %[a], %A[b]"     "\n\t"
+        "movw %A[r], r0"      "\n\t"
+        "mul %[a], %B[b]"     "\n\t"
+        "clr %C[r]"           "\n\t"
+        "clr %D[r]"           "\n\t"
+        "add %B[r], r0"       "\n\t"
+        "adc %C[r], r1"       "\n\t"
+        "clr r1"
+        : [r] "=&r"(r)
+        : [a] "r"(a), [b] "r"(b));
+    return r;
+}
+#else
+static inline uint32_t it3r_umul8x16(uint8_t a, uint16_t b)
 {
     return (uint32_t)a * b;
 }
@@ -587,6 +613,24 @@ IT3R_AVR_INLINE static uint32_t it3r_mulhi3(uint32_t a, uint32_t b)
     return it3r_umul16(ah, bh) + (it3r_umul16(ah, bl) >> 16) + (it3r_umul16(al, bh) >> 16);
 }
 
+/*
+ * floor(a b 2^-8) exactly, for a, b < 2^24 and a b < 2^40: the product of two sums of Q0.16 firings
+ * (the FLS's D(s)). On AVR from the 16-bit parts, every shift whole bytes; the 64-bit product elsewhere.
+ */
+IT3R_AVR_INLINE static uint32_t it3r_mul_sums(uint32_t a, uint32_t b)
+{
+#if defined(__AVR__)
+    uint16_t al = (uint16_t)a, bl = (uint16_t)b;
+    uint8_t ah = (uint8_t)(a >> 16), bh = (uint8_t)(b >> 16);
+    IT3R_HALF(al);
+    IT3R_HALF(bl);
+    return (it3r_umul16(al, bl) >> 8) + ((it3r_umul8x16(ah, bl) + it3r_umul8x16(bh, al)) << 8) +
+           ((uint32_t)(uint16_t)(ah * bh) << 24);
+#else
+    return (uint32_t)(((uint64_t)a * b) >> 8);
+#endif
+}
+
 /* v rounded to its top 16 bits (Q0.32 to Q0.16), saturated at 0xFFFF */
 IT3R_AVR_INLINE static uint16_t it3r_round16(uint32_t v)
 {
@@ -649,42 +693,36 @@ IT3R_AVR_INLINE static uint8_t it3r_norm(uint32_t *v)
     return k;
 }
 
+/* the seed of 1/x on [1/2 + k/128, 1/2 + (k + 1)/128), k = 0 .. 63: 2 / (its ends' sum), Q1.15 */
+static IT3R_ROM uint16_t it3r_recip_seed[64] = {
+    65028u, 64035u, 63072u, 62138u, 61231u, 60350u, 59494u, 58662u,
+    57852u, 57065u, 56299u, 55554u, 54828u, 54120u, 53431u, 52759u,
+    52103u, 51464u, 50840u, 50231u, 49637u, 49056u, 48489u, 47935u,
+    47393u, 46864u, 46346u, 45839u, 45344u, 44859u, 44384u, 43919u,
+    43464u, 43019u, 42582u, 42154u, 41734u, 41323u, 40920u, 40525u,
+    40137u, 39756u, 39383u, 39017u, 38657u, 38304u, 37958u, 37617u,
+    37283u, 36954u, 36631u, 36314u, 36003u, 35696u, 35395u, 35099u,
+    34808u, 34521u, 34239u, 33962u, 33689u, 33421u, 33157u, 32897u,
+};
+
 /*
- * 2^63 / m for m in [2^31, 2^32), i.e. 1/x in Q1.31 for x = m 2^-32 in [1/2, 1),
- * capped at 2^32 - 1: y0 = 48/17 - 32/17 x (relative error <= 1/17), two
- * Newton-Raphson steps y <- y + y (1 - x y) in Q1.15 and one in Q1.31;
- * relative error <= 2^-27 (docs/fixed-point.md).
+ * 2^63 / m for m in [2^31, 2^32), i.e. 1/x in Q1.31 for x = m 2^-32 in [1/2, 1), capped at 2^32 - 1:
+ * y0 from the table by the 6 bits of m below its top one (|e| < 0.0078 for e = 1 - x y0), then
+ * y = y0 (1 + e + e^2): 1/x = y0 / (1 - e), so its relative error is e^3, with the roundings at most
+ * 2^-20 (docs/fixed-point.md).
  */
 IT3R_AVR_INLINE static uint32_t it3r_recip_norm(uint32_t m)
 {
-    uint16_t mh = (uint16_t)(m >> 16);                                   /* x in Q0.16 */
-    uint16_t y = (uint16_t)(92521u - (it3r_umul16(mh, 61681u) >> 16));    /* Q1.15 */
-    uint32_t yy, mx;
-    int32_t e, corr;
-    int16_t e4;
-    uint8_t i;
-    for (i = 0; i < 2u; i++) {
-        /* x y in Q1.15, 1 - x y in Q0.16 (|.| <= 1/17) */
-        int16_t d = (int16_t)(65536 - 2 * (int32_t)((it3r_umul16(mh, y) + 0x8000u) >> 16));
-        IT3R_HALF(d);
-        yy = (uint32_t)((int32_t)y + ((it3r_mul_su(d, y) + 0x8000) >> 16));
-        y = yy > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)yy;
-    }
-    yy = (uint32_t)y << 16;                                              /* Q1.31 */
-    mx = it3r_mulu32x16(m, y);                                        /* x y, Q1.31, about 2^31 */
-    e = mx <= 0x80000000u ? (int32_t)(0x80000000u - mx) : -(int32_t)(mx - 0x80000000u);   /* (1 - x y) 2^31, |e| < 2^17 */
-    e4 = (int16_t)((e + 2) >> 2);
-    IT3R_HALF(e4);
-    corr = it3r_mul_su(e4, y) + 0x1000;                                    /* y (1 - x y) 2^13, rounded, */
-#if defined(__AVR__)
-    corr = (corr >> 16) * 8 + (int32_t)((uint16_t)corr >> 13);               /* 2^-13: whole bytes, then 3 bits */
-#else
-    corr >>= 13;                                                             /* 2^-13: Q1.31 */
-#endif
+    uint16_t y0 = IT3R_ROM_U16(&it3r_recip_seed[(uint8_t)((uint8_t)(m >> 24) >> 1) & 63u]);   /* whole bytes first */
+    uint32_t p = it3r_mulu32x16(m, y0);                                   /* x y0, Q1.31 */
+    int32_t e = p <= 0x80000000u ? (int32_t)(0x80000000u - p) : -(int32_t)(p - 0x80000000u);   /* e 2^31, |e| < 2^24 */
+    uint16_t ea = (uint16_t)((uint32_t)(e < 0 ? -e : e) >> 8);           /* |e| 2^23 < 2^16 */
+    int32_t corr = it3r_muls32x16(2 * e + 4 * (int32_t)(it3r_umul16(ea, ea) >> 16), y0);   /* y0 (e + e^2), Q1.31 */
+    uint32_t y = (uint32_t)y0 << 16;                                      /* y0, Q1.31 */
     if (corr >= 0) {
-        return yy > 0xFFFFFFFFu - (uint32_t)corr ? 0xFFFFFFFFu : yy + (uint32_t)corr;
+        return y > 0xFFFFFFFFu - (uint32_t)corr ? 0xFFFFFFFFu : y + (uint32_t)corr;
     }
-    return yy - (uint32_t)-corr;
+    return y - (uint32_t)-corr;
 }
 
 /* 2^shift / d for d > 0, saturated to int32 */

@@ -35,6 +35,7 @@ typedef struct {
 #include <avr/io.h>
 #include <avr/pgmspace.h>
 #define IT3R_ROM const PROGMEM
+#define IT3R_ROM_U16(ptr) pgm_read_word(ptr)
 #define IT3R_ROM_I32(ptr) ((int32_t)pgm_read_dword(ptr))
 #endif
 #include "it3r_fixed.h"
@@ -533,7 +534,7 @@ static void test_recip_norm(void)
     for (k = 0; k < COUNT(1ul << 20); k++) {
         case_recip_norm(rnd() | 0x80000000u);
     }
-    case_recip_norm(0x8D1FFF69u);                           /* the worst m of an exhaustive search */
+    case_recip_norm(0x80001935u);                           /* the worst m of an exhaustive search */
     end();
     worst("recip_norm |y m - 2^63|", (int64_t)recip_worst);
 }
