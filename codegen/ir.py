@@ -136,6 +136,13 @@ class FLSPlan:
     lends_mf: bool = False    # sparse fixed: keeps the set index of each input for an FLS that reads its memberships
     mf_from: tuple[int, ...] | None = None   # sparse fixed: the inputs of mf_owner whose memberships are this FLS's
     mf_owner: str | None = None
+    # sparse fixed memberships, per input i (lower.mf_facts): the tests |x - c_k| < wu_k of the search for
+    # the first firing set as (k, x_min, x_max): x_min <= x <= x_max, None where the int32 x always passes;
+    # the inverse widths (1/wu, 1/wl) shared by all sets of input i, or None; j >= 1 where 1/wl = 2^j / wu
+    # and the low half of 1/wu is 0 (both MFs from the two 16x16 products of d / wu), else 0
+    fire_tests: tuple[tuple[tuple[int, int | None, int | None], ...], ...] = ()
+    mf_inv: tuple[tuple[int, int] | None, ...] = ()
+    wl_shift: tuple[int, ...] = ()
 
     @property
     def fused_update(self) -> bool:

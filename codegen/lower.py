@@ -414,18 +414,21 @@ class _ChannelBuilder:
         centers = tuple(float(v) for c in f.centers for v in c)
         beta = tuple(levels / 2.0)
         weight = tuple(float(w) for w in weights)
+        set_offset = tuple(int(o) for o in np.concatenate(([0], np.cumsum(f.n_sets)[:-1])))
+        tables = dict(center_q=tuple(q_literal(v, UNIT_FRAC) for v in centers),
+                      wu_q=tuple(q_literal(1.0 / v, UNIT_FRAC) for v in inv_wu),
+                      inv_wu_q=tuple(q_literal(v, iw_frac) for v in inv_wu),
+                      inv_wl_q=tuple(q_literal(v, iw_frac) for v in inv_wl))
+        sets = list(zip(*tables.values()))
         return FLSPlan(
             name=name, label=label, n_inputs=f.n_inputs, n_sets=tuple(f.n_sets), n_rules=f.n_rules,
             n_levels=len(levels), strides=strides,
             rule_offsets=tuple(sum(strides[i] for i in range(f.n_inputs) if (k >> (f.n_inputs - 1 - i)) & 1)
                                for k in range(2 ** f.n_inputs)),
-            set_offset=tuple(int(o) for o in np.concatenate(([0], np.cumsum(f.n_sets)[:-1]))),
+            set_offset=set_offset,
             centers=centers, inv_wu=inv_wu, inv_wl=inv_wl, alpha=tuple((2.0 - levels) / 2.0), beta=beta,
             weight=weight,
-            center_q=tuple(q_literal(v, UNIT_FRAC) for v in centers),
-            wu_q=tuple(q_literal(1.0 / v, UNIT_FRAC) for v in inv_wu),
-            inv_wu_q=tuple(q_literal(v, iw_frac) for v in inv_wu),
-            inv_wl_q=tuple(q_literal(v, iw_frac) for v in inv_wl),
+            **tables,
             beta_q=tuple(q_literal(v, MF_BITS) for v in beta),
             weight_q=tuple(q_literal(v, WEIGHT_FRAC) for v in weight),
             inputs=tuple(self._fls_input(inp, channels, f"{approx.cfg.key}.inputs[{i}].scale")
@@ -433,7 +436,8 @@ class _ChannelBuilder:
             iw_frac=iw_frac, t_frac=t_frac, n_b=f.n_inputs // 2, level_headroom=LEVEL_HEADROOM,
             zeta_error=zeta_error, out=out,
             max_active=f.n_rules if self.context.fls_eval == "dense" else 2 ** f.n_inputs,
-            update=update, update_shift=update_shift, lends_mf=lends_mf, mf_from=mf_from, mf_owner=mf_owner)
+            update=update, update_shift=update_shift, lends_mf=lends_mf, mf_from=mf_from, mf_owner=mf_owner,
+            **mf_facts([sets[o:o + k] for o, k in zip(set_offset, f.n_sets)]))
 
     @staticmethod
     def _fls_input(inp, channels: list["_ChannelBuilder"], key: str) -> FLSInput:
@@ -451,6 +455,31 @@ class _ChannelBuilder:
                                    "signal's range")
         return FLSInput(signal, inp.label, inv_scale, q_literal(inv_scale, k_frac), k_frac, pf,
                         wide=pf >= UNIT_FRAC or pf < 8)
+
+
+def mf_facts(sets: list[list[tuple[int, int, int, int]]]) -> dict:
+    """The FLSPlan fields fire_tests, mf_inv, wl_shift (ir.py) from each input's sets (center, wu, 1/wu,
+    1/wl as in the C tables). The search for the first set whose upper MF fires stops at the last but
+    one: set ns - 2 is the answer when no earlier one fires."""
+    i32_min, i32_max = -2 ** 31, 2 ** 31 - 1
+    fire_tests, mf_inv, wl_shift = [], [], []
+    for s in sets:
+        tests = []
+        for k, (c, wu, _, _) in enumerate(s[:-2]):
+            lo, hi = c - wu + 1, c + wu - 1                      # |x - c| < wu, x an int32
+            if lo <= hi and lo <= i32_max and hi >= i32_min:     # else set k never fires
+                tests.append((k, lo if lo > i32_min else None, hi if hi < i32_max else None))
+                if tests[-1][1:] == (None, None):
+                    break                                        # set k always fires
+        fire_tests.append(tuple(tests))
+        inv = {(iwu, iwl) for (_, _, iwu, iwl) in s}
+        mf_inv.append(next(iter(inv)) if len(inv) == 1 else None)
+        j = 0
+        if mf_inv[-1] is not None and mf_inv[-1][0] % 2 ** 16 == 0:
+            iwu, iwl = mf_inv[-1]
+            j = next((j for j in range(1, 16) if iwl == iwu << j), 0)
+        wl_shift.append(j)
+    return dict(fire_tests=tuple(fire_tests), mf_inv=tuple(mf_inv), wl_shift=tuple(wl_shift))
 
 
 def _t_frac(f, key: str) -> int:

@@ -650,6 +650,39 @@ IT3R_AVR_INLINE static uint8_t it3r_norm(uint32_t *v)
 }
 
 /*
+ * The sparse FLS's memberships (6)-(9), where the plan finds the widths of an input's sets equal.
+ * it3r_tri2: d / wu and d / wl for 1/wu = bh 2^16 and 1/wl = 2^j / wu (1 <= j <= 15), exactly
+ * mulhi3(d, 1/wu) (returned) and mulhi3(d, 1/wl) (*tl), from the two 16x16 products of d bh.
+ */
+IT3R_AVR_INLINE static uint32_t it3r_tri2(uint32_t d, uint16_t bh, uint8_t j, uint32_t *tl)
+{
+#if defined(__AVR__)
+    uint16_t dh = (uint16_t)(d >> 16), dl = (uint16_t)d;
+    uint32_t p, tu;
+    IT3R_HALF(dh);
+    IT3R_HALF(dl);
+    p = it3r_umul16(dl, bh);
+    tu = it3r_umul16(dh, bh) + (p >> 16);
+    *tl = (tu << j) + (uint16_t)((uint16_t)p >> (16u - j));   /* floor((tu 2^16 + p mod 2^16) 2^(j-16)) */
+    return tu;
+#else
+    uint64_t p = (uint64_t)d * bh;
+    *tl = (uint32_t)(p >> (16u - j));
+    return (uint32_t)(p >> 16);
+#endif
+}
+
+/* the places it3r_norm shifts v (31 for v = 0); CLZ where the target has it */
+IT3R_AVR_INLINE static uint8_t it3r_lead(uint32_t v)
+{
+#if defined(__GNUC__) && defined(__ARM_FEATURE_CLZ) && __SIZEOF_INT__ == 4
+    return v ? (uint8_t)__builtin_clz((unsigned int)v) : 31u;
+#else
+    return it3r_norm(&v);
+#endif
+}
+
+/*
  * 2^63 / m for m in [2^31, 2^32), i.e. 1/x in Q1.31 for x = m 2^-32 in [1/2, 1),
  * capped at 2^32 - 1: y0 = 48/17 - 32/17 x (relative error <= 1/17), two
  * Newton-Raphson steps y <- y + y (1 - x y) in Q1.15 and one in Q1.31;
