@@ -121,6 +121,7 @@ class FLSPlan:
     inv_wu_q: tuple[int, ...]       # 1 / wu, Q(31 - iw_frac).iw_frac
     inv_wl_q: tuple[int, ...]       # 1 / wl
     beta_q: tuple[int, ...]         # s / 2, Q0.16
+    beta_steps: tuple[int, ...] | None   # sparse fixed: beta_q[q] - beta_q[q-1] - beta_q[0] in {-1, 0, 1} (lower.beta_steps)
     weight_q: tuple[int, ...]       # weights, Q0.31
     inputs: tuple[FLSInput, ...]
     theta: AccPlan

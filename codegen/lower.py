@@ -420,6 +420,7 @@ class _ChannelBuilder:
                       inv_wu_q=tuple(q_literal(v, iw_frac) for v in inv_wu),
                       inv_wl_q=tuple(q_literal(v, iw_frac) for v in inv_wl))
         sets = list(zip(*tables.values()))
+        beta_q = tuple(q_literal(v, MF_BITS) for v in beta)
         return FLSPlan(
             name=name, label=label, n_inputs=f.n_inputs, n_sets=tuple(f.n_sets), n_rules=f.n_rules,
             n_levels=len(levels), strides=strides,
@@ -429,7 +430,7 @@ class _ChannelBuilder:
             centers=centers, inv_wu=inv_wu, inv_wl=inv_wl, alpha=tuple((2.0 - levels) / 2.0), beta=beta,
             weight=weight,
             **tables,
-            beta_q=tuple(q_literal(v, MF_BITS) for v in beta),
+            beta_q=beta_q, beta_steps=beta_steps(beta_q),
             weight_q=tuple(q_literal(v, WEIGHT_FRAC) for v in weight),
             inputs=tuple(self._fls_input(inp, channels, f"{approx.cfg.key}.inputs[{i}].scale")
                          for i, inp in enumerate(approx.inputs)), theta=theta,
@@ -480,6 +481,14 @@ def mf_facts(sets: list[list[tuple[int, int, int, int]]]) -> dict:
             j = next((j for j in range(1, 16) if iwl == iwu << j), 0)
         wl_shift.append(j)
     return dict(fire_tests=tuple(fire_tests), mf_inv=tuple(mf_inv), wl_shift=tuple(wl_shift))
+
+
+def beta_steps(beta_q: tuple[int, ...]) -> tuple[int, ...] | None:
+    """beta_q[q] - beta_q[q - 1] - beta_q[0] for q >= 1 where each is -1, 0 or 1 (evenly spaced levels,
+    rounded), else None: the sparse C then forms every level's (s_q / 2)(U - L) from the one product of
+    level 0 by additions, exactly."""
+    steps = tuple(b - a - beta_q[0] for a, b in zip(beta_q, beta_q[1:]))
+    return steps if all(abs(e) <= 1 for e in steps) else None
 
 
 def _t_frac(f, key: str) -> int:

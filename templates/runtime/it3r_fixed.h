@@ -211,11 +211,43 @@ IT3R_AVR_INLINE static int32_t it3r_mul_su(int16_t a, uint16_t b)
 #endif
 
 
-/* a b 2^-16 rounded: Q0.16 times Q0.16 */
+/*
+ * a b 2^-16 rounded: Q0.16 times Q0.16. On an AVR with MUL, inline: bytes 1..3 of a b only,
+ * bit 15 the rounding (five instructions and two registers fewer than from umul16). Same result.
+ */
+#if defined(__GNUC__) && defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+__attribute__((always_inline)) static inline uint16_t it3r_mulu16(uint16_t a, uint16_t b)
+{
+    uint16_t r;
+    uint8_t t, z;
+    __asm__(
+        "clr %[z]"            "\n\t"
+        "mul %A[a], %A[b]"    "\n\t"
+        "mov %[t], r1"        "\n\t"
+        "mul %B[a], %B[b]"    "\n\t"
+        "movw %A[r], r0"      "\n\t"
+        "mul %B[a], %A[b]"    "\n\t"
+        "add %[t], r0"        "\n\t"
+        "adc %A[r], r1"       "\n\t"
+        "adc %B[r], %[z]"     "\n\t"
+        "mul %A[a], %B[b]"    "\n\t"
+        "add %[t], r0"        "\n\t"
+        "adc %A[r], r1"       "\n\t"
+        "adc %B[r], %[z]"     "\n\t"
+        "lsl %[t]"            "\n\t"
+        "adc %A[r], %[z]"     "\n\t"
+        "adc %B[r], %[z]"     "\n\t"
+        "clr r1"
+        : [r] "=&r"(r), [t] "=&r"(t), [z] "=&r"(z)
+        : [a] "r"(a), [b] "r"(b));
+    return r;
+}
+#else
 IT3R_AVR_INLINE static uint16_t it3r_mulu16(uint16_t a, uint16_t b)
 {
     return (uint16_t)((it3r_umul16(a, b) + 0x8000u) >> 16);
 }
+#endif
 
 /* floor(a b 2^-16) */
 IT3R_AVR_INLINE static uint32_t it3r_mulu32x16(uint32_t a, uint16_t b)

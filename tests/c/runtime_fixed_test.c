@@ -480,6 +480,28 @@ static void case_norm(uint32_t v)
     check(got == want && k == want_k, "v 2^k, top bit set", v, k, got, want);
 }
 
+/* v = 0 included: 31, as norm */
+static void case_lead(uint32_t v, uint32_t unused)
+{
+    uint32_t m = v;
+    uint8_t got = it3r_lead(v), want = it3r_norm(&m);
+    (void)unused;
+    mix(got);
+    check(got == want, "the places norm shifts", v, 0, got, want);
+}
+
+/* d / wu and d / wl for 1/wu = bh 2^16, 1/wl = 2^j / wu: floor(d bh 2^-16), floor(d bh 2^(j-16)) */
+static void case_tri2(uint32_t d, uint32_t b)
+{
+    uint8_t j = (uint8_t)(1u + d % 15u);
+    uint16_t bh = (uint16_t)((b & 0xFFFFu) >> j);                /* bh 2^j < 2^16 */
+    uint32_t tl, tu = it3r_tri2(d, bh, j, &tl);
+    uint64_t p = (uint64_t)d * bh;
+    mix(tu);
+    mix(tl);
+    check(tu == (uint32_t)(p >> 16) && tl == (uint32_t)(p >> (16u - j)), "floor", d, bh, tl, (int64_t)(p >> (16u - j)));
+}
+
 static void test_norm(void)
 {
     uint32_t k;
@@ -813,6 +835,8 @@ int main(void)
     test_scale16();
     run("dist", sweep32x32, case_dist);
     test_norm();
+    run("lead", sweep32x32, case_lead);
+    run("tri2", sweep32x16, case_tri2);
     test_recip_norm();
     test_recip();
     test_tanh();
