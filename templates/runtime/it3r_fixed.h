@@ -620,7 +620,7 @@ IT3R_AVR_INLINE static uint32_t it3r_mulhi3(uint32_t a, uint32_t b)
 }
 
 /* v rounded to its top 16 bits (Q0.32 to Q0.16), saturated at 0xFFFF */
-IT3R_AVR_INLINE static uint16_t it3r_round16(uint32_t v)
+IT3R_FOLD static uint16_t it3r_round16(uint32_t v)
 {
     return v >= 0xFFFF8000u ? (uint16_t)0xFFFFu : (uint16_t)((v + 0x8000u) >> 16);
 }
