@@ -475,11 +475,8 @@ def mf_facts(sets: list[list[tuple[int, int, int, int]]]) -> dict:
         fire_tests.append(tuple(tests))
         inv = {(iwu, iwl) for (_, _, iwu, iwl) in s}
         mf_inv.append(next(iter(inv)) if len(inv) == 1 else None)
-        j = 0
-        if mf_inv[-1] is not None and mf_inv[-1][0] % 2 ** 16 == 0:
-            iwu, iwl = mf_inv[-1]
-            j = next((j for j in range(1, 16) if iwl == iwu << j), 0)
-        wl_shift.append(j)
+        iwu, iwl = mf_inv[-1] or (1, 0)
+        wl_shift.append(next((j for j in range(1, 16) if iwu % 2 ** 16 == 0 and iwl == iwu << j), 0))
     return dict(fire_tests=tuple(fire_tests), mf_inv=tuple(mf_inv), wl_shift=tuple(wl_shift))
 
 
