@@ -140,10 +140,12 @@ class FLSPlan:
     # sparse fixed memberships, per input i (lower.mf_facts): the tests |x - c_k| < wu_k of the search for
     # the first firing set as (k, x_min, x_max): x_min <= x <= x_max, None where the int32 x always passes;
     # the inverse widths (1/wu, 1/wl) shared by all sets of input i, or None; j >= 1 where 1/wl = 2^j / wu
-    # and the low half of 1/wu is 0 (both MFs from the two 16x16 products of d / wu), else 0
+    # and the low half of 1/wu is 0 (both MFs from the two 16x16 products of d / wu), else 0; mf_runs: the
+    # runs [i0, i1) of inputs with the same sets (and shared widths), one loop of the C each
     fire_tests: tuple[tuple[tuple[int, int | None, int | None], ...], ...] = ()
     mf_inv: tuple[tuple[int, int] | None, ...] = ()
     wl_shift: tuple[int, ...] = ()
+    mf_runs: tuple[tuple[int, int], ...] = ()
 
     @property
     def fused_update(self) -> bool:

@@ -459,9 +459,9 @@ class _ChannelBuilder:
 
 
 def mf_facts(sets: list[list[tuple[int, int, int, int]]]) -> dict:
-    """The FLSPlan fields fire_tests, mf_inv, wl_shift (ir.py) from each input's sets (center, wu, 1/wu,
-    1/wl as in the C tables). The search for the first set whose upper MF fires stops at the last but
-    one: set ns - 2 is the answer when no earlier one fires."""
+    """The FLSPlan fields fire_tests, mf_inv, wl_shift, mf_runs (ir.py) from each input's sets (center, wu,
+    1/wu, 1/wl as in the C tables). The search for the first set whose upper MF fires stops at the last
+    but one: set ns - 2 is the answer when no earlier one fires."""
     i32_min, i32_max = -2 ** 31, 2 ** 31 - 1
     fire_tests, mf_inv, wl_shift = [], [], []
     for s in sets:
@@ -477,7 +477,14 @@ def mf_facts(sets: list[list[tuple[int, int, int, int]]]) -> dict:
         mf_inv.append(next(iter(inv)) if len(inv) == 1 else None)
         iwu, iwl = mf_inv[-1] or (1, 0)
         wl_shift.append(next((j for j in range(1, 16) if iwu % 2 ** 16 == 0 and iwl == iwu << j), 0))
-    return dict(fire_tests=tuple(fire_tests), mf_inv=tuple(mf_inv), wl_shift=tuple(wl_shift))
+    runs = [[0, 1]]
+    for i in range(1, len(sets)):
+        if sets[i] == sets[i - 1] and mf_inv[i] is not None:   # the same sets, no table read
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1])
+    return dict(fire_tests=tuple(fire_tests), mf_inv=tuple(mf_inv), wl_shift=tuple(wl_shift),
+                mf_runs=tuple(tuple(r) for r in runs))
 
 
 def beta_steps(beta_q: tuple[int, ...]) -> tuple[int, ...] | None:
