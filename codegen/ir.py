@@ -121,6 +121,7 @@ class FLSPlan:
     inv_wu_q: tuple[int, ...]       # 1 / wu, Q(31 - iw_frac).iw_frac
     inv_wl_q: tuple[int, ...]       # 1 / wl
     beta_q: tuple[int, ...]         # s / 2, Q0.16
+    beta_steps: tuple[int, ...] | None   # sparse fixed: beta_q[q] - beta_q[q-1] - beta_q[0] in {-1, 0, 1} (lower.beta_steps)
     weight_q: tuple[int, ...]       # weights, Q0.31
     inputs: tuple[FLSInput, ...]
     theta: AccPlan
@@ -137,6 +138,15 @@ class FLSPlan:
     lends_mf: bool = False    # sparse fixed: keeps the set index of each input for an FLS that reads its memberships
     mf_from: tuple[int, ...] | None = None   # sparse fixed: the inputs of mf_owner whose memberships are this FLS's
     mf_owner: str | None = None
+    # sparse fixed memberships, per input i (lower.mf_facts): the tests |x - c_k| < wu_k of the search for
+    # the first firing set as (k, x_min, x_max): x_min <= x <= x_max, None where the int32 x always passes;
+    # the inverse widths (1/wu, 1/wl) shared by all sets of input i, or None; j >= 1 where 1/wl = 2^j / wu
+    # and the low half of 1/wu is 0 (both MFs from the two 16x16 products of d / wu), else 0; mf_runs: the
+    # runs [i0, i1) of inputs with the same sets (and shared widths), one loop of the C each
+    fire_tests: tuple[tuple[tuple[int, int | None, int | None], ...], ...] = ()
+    mf_inv: tuple[tuple[int, int] | None, ...] = ()
+    wl_shift: tuple[int, ...] = ()
+    mf_runs: tuple[tuple[int, int], ...] = ()
 
     @property
     def fused_update(self) -> bool:

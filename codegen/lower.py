@@ -415,26 +415,31 @@ class _ChannelBuilder:
         centers = tuple(float(v) for c in f.centers for v in c)
         beta = tuple(levels / 2.0)
         weight = tuple(float(w) for w in weights)
+        set_offset = tuple(int(o) for o in np.concatenate(([0], np.cumsum(f.n_sets)[:-1])))
+        tables = dict(center_q=tuple(q_literal(v, UNIT_FRAC) for v in centers),
+                      wu_q=tuple(q_literal(1.0 / v, UNIT_FRAC) for v in inv_wu),
+                      inv_wu_q=tuple(q_literal(v, iw_frac) for v in inv_wu),
+                      inv_wl_q=tuple(q_literal(v, iw_frac) for v in inv_wl))
+        sets = list(zip(*tables.values()))
+        beta_q = tuple(q_literal(v, MF_BITS) for v in beta)
         return FLSPlan(
             name=name, label=label, n_inputs=f.n_inputs, n_sets=tuple(f.n_sets), n_rules=f.n_rules,
             n_levels=len(levels), strides=strides,
             rule_offsets=tuple(sum(strides[i] for i in range(f.n_inputs) if (k >> (f.n_inputs - 1 - i)) & 1)
                                for k in range(2 ** f.n_inputs)),
-            set_offset=tuple(int(o) for o in np.concatenate(([0], np.cumsum(f.n_sets)[:-1]))),
+            set_offset=set_offset,
             centers=centers, inv_wu=inv_wu, inv_wl=inv_wl, alpha=tuple((2.0 - levels) / 2.0), beta=beta,
             weight=weight,
-            center_q=tuple(q_literal(v, UNIT_FRAC) for v in centers),
-            wu_q=tuple(q_literal(1.0 / v, UNIT_FRAC) for v in inv_wu),
-            inv_wu_q=tuple(q_literal(v, iw_frac) for v in inv_wu),
-            inv_wl_q=tuple(q_literal(v, iw_frac) for v in inv_wl),
-            beta_q=tuple(q_literal(v, MF_BITS) for v in beta),
+            **tables,
+            beta_q=beta_q, beta_steps=beta_steps(beta_q),
             weight_q=tuple(q_literal(v, WEIGHT_FRAC) for v in weight),
             inputs=tuple(self._fls_input(inp, channels, f"{approx.cfg.key}.inputs[{i}].scale")
                          for i, inp in enumerate(approx.inputs)), theta=theta,
             iw_frac=iw_frac, t_frac=t_frac, n_b=f.n_inputs // 2, level_headroom=LEVEL_HEADROOM, d_shift=d_shift(f.n_inputs),
             zeta_error=zeta_error, out=out,
             max_active=f.n_rules if self.context.fls_eval == "dense" else 2 ** f.n_inputs,
-            update=update, update_shift=update_shift, lends_mf=lends_mf, mf_from=mf_from, mf_owner=mf_owner)
+            update=update, update_shift=update_shift, lends_mf=lends_mf, mf_from=mf_from, mf_owner=mf_owner,
+            **mf_facts([sets[o:o + k] for o, k in zip(set_offset, f.n_sets)]))
 
     @staticmethod
     def _fls_input(inp, channels: list["_ChannelBuilder"], key: str) -> FLSInput:
@@ -452,6 +457,43 @@ class _ChannelBuilder:
                                    "signal's range")
         return FLSInput(signal, inp.label, inv_scale, q_literal(inv_scale, k_frac), k_frac, pf,
                         wide=pf >= UNIT_FRAC or pf < 8)
+
+
+def mf_facts(sets: list[list[tuple[int, int, int, int]]]) -> dict:
+    """The FLSPlan fields fire_tests, mf_inv, wl_shift, mf_runs (ir.py) from each input's sets (center, wu,
+    1/wu, 1/wl as in the C tables). The search for the first set whose upper MF fires stops at the last
+    but one: set ns - 2 is the answer when no earlier one fires."""
+    i32_min, i32_max = -2 ** 31, 2 ** 31 - 1
+    fire_tests, mf_inv, wl_shift = [], [], []
+    for s in sets:
+        tests = []
+        for k, (c, wu, _, _) in enumerate(s[:-2]):
+            lo, hi = c - wu + 1, c + wu - 1                      # |x - c| < wu, x an int32
+            if lo <= hi and lo <= i32_max and hi >= i32_min:     # else set k never fires
+                tests.append((k, lo if lo > i32_min else None, hi if hi < i32_max else None))
+                if tests[-1][1:] == (None, None):
+                    break                                        # set k always fires
+        fire_tests.append(tuple(tests))
+        inv = {(iwu, iwl) for (_, _, iwu, iwl) in s}
+        mf_inv.append(next(iter(inv)) if len(inv) == 1 else None)
+        iwu, iwl = mf_inv[-1] or (1, 0)
+        wl_shift.append(next((j for j in range(1, 16) if iwu % 2 ** 16 == 0 and iwl == iwu << j), 0))
+    runs = [[0, 1]]
+    for i in range(1, len(sets)):
+        if sets[i] == sets[i - 1] and mf_inv[i] is not None:   # the same sets, no table read
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1])
+    return dict(fire_tests=tuple(fire_tests), mf_inv=tuple(mf_inv), wl_shift=tuple(wl_shift),
+                mf_runs=tuple(tuple(r) for r in runs))
+
+
+def beta_steps(beta_q: tuple[int, ...]) -> tuple[int, ...] | None:
+    """beta_q[q] - beta_q[q - 1] - beta_q[0] for q >= 1 where each is -1, 0 or 1 (evenly spaced levels,
+    rounded), else None: the sparse C then forms every level's (s_q / 2)(U - L) from the one product of
+    level 0 by additions, exactly."""
+    steps = tuple(b - a - beta_q[0] for a, b in zip(beta_q, beta_q[1:]))
+    return steps if all(abs(e) <= 1 for e in steps) else None
 
 
 def _t_frac(f, key: str) -> int:

@@ -337,11 +337,43 @@ IT3R_AVR_INLINE static int32_t it3r_mul_su(int16_t a, uint16_t b)
 #endif
 
 
-/* a b 2^-16 rounded: Q0.16 times Q0.16 */
+/*
+ * a b 2^-16 rounded: Q0.16 times Q0.16. On an AVR with MUL, inline: bytes 1..3 of a b only,
+ * bit 15 the rounding (five instructions and two registers fewer than from umul16). Same result.
+ */
+#if defined(__GNUC__) && defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+__attribute__((always_inline)) static inline uint16_t it3r_mulu16(uint16_t a, uint16_t b)
+{
+    uint16_t r;
+    uint8_t t, z;
+    __asm__(
+        "clr %[z]"            "\n\t"
+        "mul %A[a], %A[b]"    "\n\t"
+        "mov %[t], r1"        "\n\t"
+        "mul %B[a], %B[b]"    "\n\t"
+        "movw %A[r], r0"      "\n\t"
+        "mul %B[a], %A[b]"    "\n\t"
+        "add %[t], r0"        "\n\t"
+        "adc %A[r], r1"       "\n\t"
+        "adc %B[r], %[z]"     "\n\t"
+        "mul %A[a], %B[b]"    "\n\t"
+        "add %[t], r0"        "\n\t"
+        "adc %A[r], r1"       "\n\t"
+        "adc %B[r], %[z]"     "\n\t"
+        "lsl %[t]"            "\n\t"
+        "adc %A[r], %[z]"     "\n\t"
+        "adc %B[r], %[z]"     "\n\t"
+        "clr r1"
+        : [r] "=&r"(r), [t] "=&r"(t), [z] "=&r"(z)
+        : [a] "r"(a), [b] "r"(b));
+    return r;
+}
+#else
 IT3R_AVR_INLINE static uint16_t it3r_mulu16(uint16_t a, uint16_t b)
 {
     return (uint16_t)((it3r_umul16(a, b) + 0x8000u) >> 16);
 }
+#endif
 
 /* floor(a b 2^-16) */
 IT3R_AVR_INLINE static uint32_t it3r_mulu32x16(uint32_t a, uint16_t b)
@@ -792,7 +824,7 @@ IT3R_AVR_INLINE static uint32_t it3r_mul_sums(uint32_t a, uint32_t b)
 }
 
 /* v rounded to its top 16 bits (Q0.32 to Q0.16), saturated at 0xFFFF */
-IT3R_AVR_INLINE static uint16_t it3r_round16(uint32_t v)
+IT3R_FOLD static uint16_t it3r_round16(uint32_t v)
 {
     return v >= 0xFFFF8000u ? (uint16_t)0xFFFFu : (uint16_t)((v + 0x8000u) >> 16);
 }
@@ -851,6 +883,39 @@ IT3R_AVR_INLINE static uint8_t it3r_norm(uint32_t *v)
         k++;
     }
     return k;
+}
+
+/*
+ * The sparse FLS's memberships (6)-(9), where the plan finds the widths of an input's sets equal.
+ * it3r_tri2: d / wu and d / wl for 1/wu = bh 2^16 and 1/wl = 2^j / wu (1 <= j <= 15), exactly
+ * mulhi3(d, 1/wu) (returned) and mulhi3(d, 1/wl) (*tl), from the two 16x16 products of d bh.
+ */
+IT3R_AVR_INLINE static uint32_t it3r_tri2(uint32_t d, uint16_t bh, uint8_t j, uint32_t *tl)
+{
+#if defined(__AVR__)
+    uint16_t dh = (uint16_t)(d >> 16), dl = (uint16_t)d;
+    uint32_t p, tu;
+    IT3R_HALF(dh);
+    IT3R_HALF(dl);
+    p = it3r_umul16(dl, bh);
+    tu = it3r_umul16(dh, bh) + (p >> 16);
+    *tl = (tu << j) + (uint16_t)((uint16_t)p >> (16u - j));   /* floor((tu 2^16 + p mod 2^16) 2^(j-16)) */
+    return tu;
+#else
+    uint64_t p = (uint64_t)d * bh;
+    *tl = (uint32_t)(p >> (16u - j));
+    return (uint32_t)(p >> 16);
+#endif
+}
+
+/* the places it3r_norm shifts v (31 for v = 0); CLZ where the target has it */
+IT3R_AVR_INLINE static uint8_t it3r_lead(uint32_t v)
+{
+#if defined(__GNUC__) && defined(__ARM_FEATURE_CLZ) && __SIZEOF_INT__ == 4
+    return v ? (uint8_t)__builtin_clz((unsigned int)v) : 31u;
+#else
+    return it3r_norm(&v);
+#endif
 }
 
 /* the seed of 1/x on [1/2 + k/128, 1/2 + (k + 1)/128), k = 0 .. 63: 2 / (its ends' sum), Q1.15 */
