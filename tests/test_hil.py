@@ -49,22 +49,25 @@ def test_hil_example2_on_emulated_board(target, tmp_path):
     assert (tmp_path / "tracking.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.fixture(scope="module")
-def fj_images(tmp_path_factory):
-    """Example 2 built for the host and the STM32F1, plus the same C as a host library."""
-    out = tmp_path_factory.mktemp("fj")
+def _images(config: Path, out: Path, targets) -> tuple[dict, dict, CLibrary]:
+    """The protocol images of a design for the targets (and the host), plus the same C as a host library."""
     images = {}
-    for target in ("host", "stm32f1"):
-        proc = run_cli("build", str(FJ), "--target", target, "--out", str(out / target), "--quiet")
+    for target in ("host", *targets):
+        proc = run_cli("build", str(config), "--target", target, "--out", str(out / target), "--quiet")
         assert proc.returncode == 0, proc.stderr
         images[target] = json.loads((out / target / "build.json").read_text())
     layout = json.loads((out / "host" / "gen" / "layout.json").read_text())
-    lib = CLibrary(compile_shared(out / "host" / "gen", out, layout["prefix"]), layout)
-    return images, layout, lib
+    return images, layout, CLibrary(compile_shared(out / "host" / "gen", out, layout["prefix"]), layout)
 
 
-def _measurements(n):
-    cfg = load_config(FJ)
+@pytest.fixture(scope="module")
+def fj_images(tmp_path_factory):
+    """Example 2 built for the host, the STM32F1 and the ATmega328P, plus the same C as a host library."""
+    return _images(FJ, tmp_path_factory.mktemp("fj"), ("stm32f1", "atmega328p"))
+
+
+def _measurements(n, config=FJ):
+    cfg = load_config(config)
     rec = []
     run(build_scenario(cfg, duration=n * cfg.ts), on_step=lambda k, y, refs, *a: rec.append((y.copy(), refs)))
     return rec
@@ -73,14 +76,18 @@ def _measurements(n):
 def _emulator(target, elf, tmp_path):
     if target == "host":
         return emulators.host_pty(elf, log_dir=tmp_path)
+    if target == "atmega328p":
+        return emulators.qemu_atmega328p(elf, log_dir=tmp_path)
     return emulators.qemu_stm32f1(elf, log_dir=tmp_path)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("target", ["host", pytest.param("stm32f1", marks=pytest.mark.emulator)])
+@pytest.mark.parametrize("target", ["host", pytest.param("stm32f1", marks=pytest.mark.emulator),
+                                    pytest.param("atmega328p", marks=pytest.mark.emulator)])
 def test_board_learns_exactly_what_the_host_c_learns(fj_images, target, tmp_path):
     """Learned parameters read from the board equal the host-compiled C's, bit for bit;
-    written back to a reset board they read back identical; a corrupted image is refused."""
+    written back to a reset board they read back identical; a corrupted image is refused.
+    On the ATmega328P this is what holds the AVR-only asm of the step (products, adds) to the portable C."""
     images, layout, lib = fj_images
     meas = _measurements(300)
     host_state = lib.new_state()
@@ -101,6 +108,10 @@ def test_board_learns_exactly_what_the_host_c_learns(fj_images, target, tmp_path
         assert image != lib.export(lib.new_state())        # it learned something
         board.reset()
         assert board.read_params(layout["export_bytes"]) == lib.export(lib.new_state())
+        if not images[target]["param_write"]:       # no RAM for a staged copy (the ATmega328P's 1,004 bytes)
+            with pytest.raises(BoardError, match="refused PARAM_WRITE"):
+                board.write_params(image)
+            return
         board.write_params(image)
         assert board.read_params(layout["export_bytes"]) == image
         bad = bytearray(image)
@@ -110,6 +121,27 @@ def test_board_learns_exactly_what_the_host_c_learns(fj_images, target, tmp_path
         # refused: the board keeps the parameters it had, and still answers
         assert board.read_params(layout["export_bytes"]) == image
         assert board.info().prefix == layout["prefix"]
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+def test_avr_step_of_example1_is_the_host_step(tmp_path):
+    """Example 1 (a one-input b reading a's memberships, one-input cut groups) on the ATmega328P: every
+    control value and the learned parameters equal the host C's, bit for bit (the AVR-only asm paths)."""
+    images, layout, lib = _images(EXAMPLES / "patrol_robot.toml", tmp_path / "b", ("atmega328p",))
+    host_state = lib.new_state()
+    with _emulator("atmega328p", images["atmega328p"]["elf"], tmp_path) as emu, \
+            Board(emu.url, timeout_s=5.0, log_path=tmp_path / "serial.log") as board:
+        board.connect()
+        board.reset()
+        board.start(P.Mode.LOCKSTEP, 0)
+        ctrl = BoardController(board, layout)
+        state = ctrl.initial_state()
+        for y, refs in _measurements(300, EXAMPLES / "patrol_robot.toml"):
+            u_board, state, _ = ctrl.step(state, y, refs)
+            assert np.array_equal(u_board, lib.step(host_state, *lib.quantize(y, refs)))
+        board.stop()
+        assert board.read_params(layout["export_bytes"]) == lib.export(host_state) != lib.export(lib.new_state())
 
 
 IMAGE_HEADER = 12        # "IT3L", version, numeric mode, design hash u32, data length u16 (templates/image.c.j2)
