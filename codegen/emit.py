@@ -462,8 +462,7 @@ def _fls_update(op: ir.FLSUpdate, t: Target) -> str:
         update = indent(theta_update_block(t, f, g, hi, lo, z), 12)
     else:
         update = f"                {t.prefix}_acc_add(&{hi}, &{lo}, {g} * {z}, {t.lit(f.theta.low)}, {t.lit(f.theta.high)});"
-    return "\n".join([
-        f"    /* {op.comment} */",
+    loop = "\n".join([
         "    {",
         "        uint16_t rule;",
         "        uint8_t side;",
@@ -475,7 +474,12 @@ def _fls_update(op: ir.FLSUpdate, t: Target) -> str:
         "            }",
         "        }",
         "    }",
-    ]) + "\n\n"
+    ])
+    if t.fixed and t.sparse and f.max_active < 256 and f.update_shift in (8, 16):   # the AVR kernel (fls_fixed_sparse.c.j2)
+        loop = "\n".join([f"#if defined({t.P}_THETA_ASM)",
+                          f"    {t.prefix}_fls_{f.name}_update(s, z_{f.name}_idx, z_{f.name}[0], {g});",
+                          "#else", loop, "#endif"])
+    return f"    /* {op.comment} */\n{loop}\n\n"
 
 
 EMITTERS = {

@@ -159,7 +159,7 @@ def test_fixed_runtime_in_simavr(build, fixed_thin, small):
     """On the ATmega328P itself (simavr: 16-bit int, avr-gcc's products, tables in flash): the host's results,
     also in the small image (IT3R_SMALL_CODE: the helpers not inlined, their shifts not constants)."""
     sums, failures = {}, []
-    for part in (1, 2):                     # half of the functions per image: the flash holds no more
+    for part in (1, 2, 3):                  # a part of the functions per image: the flash holds no more
         elf = compile_c(FIXED_TEST, build / f"fixed_avr_{int(small)}_{part}.elf", cc=CROSS["avr"],
                         flags=[f"-DTHIN={SIMAVR_THIN}", f"-DPART={part}", *(["-DIT3R_SMALL_CODE"] if small else [])])
         result = parse(emulators.run_simavr(elf, timeout_s=120))

@@ -1066,6 +1066,216 @@ static void it3r_acc_set(int32_t *hi, uint16_t *lo, int64_t v)
     *hi = (int32_t)(v >> 16);
     *lo = (uint16_t)(v & 0xFFFF);
 }
+
+/*
+ * The kernels of the sparse FLS's type reduction (21)-(22) and its output and update (18), (36), once
+ * per firing rule. On AVR each is one asm block (avr-gcc's C of them spills and propagates carries
+ * through bytes known to be 0); results as in the C elsewhere, bit for bit.
+ */
+
+/*
+ * min(0xFFFF, floor(v 2^-sh)) for many v and one sh, 1 <= sh <= IT3R_SHR16_MAX, planned once by
+ * it3r_shr16_plan: with v = zs + half, scale16(zs, sh). On AVR a byte move (q2: sh > 8) and the
+ * product with m = 2^(8 - sh % 8) for the rest (no carries: m is a power of 2).
+ */
+#define IT3R_SHR16_MAX 16
+typedef struct {
+    uint32_t half;                                  /* 2^(sh - 1) */
+    uint8_t sh, m, q2;
+} it3r_shr16_t;
+
+/* the plan of sh; returns whether sh is in range (else half = 0 and scale16 is to be used) */
+IT3R_FOLD static uint8_t it3r_shr16_plan(it3r_shr16_t *c, int16_t sh)
+{
+    uint8_t ok = sh >= 1 && sh <= IT3R_SHR16_MAX;
+    c->sh = ok ? (uint8_t)sh : 1u;
+    c->half = ok ? (uint32_t)1 << (c->sh - 1u) : 0u;
+    c->q2 = c->sh > 8u;
+    c->m = (uint8_t)(1u << ((8u - (c->sh & 7u)) & 7u));
+    return ok;
+}
+
+IT3R_FOLD static uint16_t it3r_shr16(uint32_t v, const it3r_shr16_t *c)
+{
+#if defined(__AVR_ARCH__) && defined(__AVR_HAVE_MUL__)
+    uint16_t r;
+    uint8_t t;
+    if (c->q2) {
+        v >>= 8;
+    }
+    __asm__("mul %A[v], %[m]\n\t" "mov %A[r], r1\n\t"
+            "mul %B[v], %[m]\n\t" "or %A[r], r0\n\t" "mov %B[r], r1\n\t"
+            "mul %C[v], %[m]\n\t" "or %B[r], r0\n\t" "mov %[t], r1\n\t"
+            "mul %D[v], %[m]\n\t" "or %[t], r0\n\t" "or %[t], r1\n\t"
+            "breq 1f\n\t"                           /* v m 2^-8 >= 2^16: saturated */
+            "clr %A[r]\n\t" "dec %A[r]\n\t" "mov %B[r], %A[r]\n"
+            "1:\tclr r1"
+            : [r] "=&r"(r), [t] "=&r"(t) : [v] "r"(v), [m] "r"(c->m));
+    return r;
+#else
+    v >>= c->sh;
+    return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v;
+#endif
+}
+
+#if defined(__AVR_ARCH__) && defined(__AVR_HAVE_MUL__) && !defined(IT3R_SMALL_CODE)
+/*
+ * The zeta of a sparse FLS with four levels, 2 na rows (side, ka) of nb (na, nb <= 4: the displacements of
+ * the loads fit), in one asm block on AVR: z[r nb + kb] = scale16(sum_q floor(fa[q 2 na + r] fb[q 2 nb +
+ * side nb + kb] 2^-8), sh), sh planned (in range) by shr16_plan. Registers: r2..r9 the fa of the row,
+ * r10..r13 the sum (r16 counts the carries out of r11), r14:r15 an fb then the zeta, r17 = 0, r19 kb,
+ * r20 the rows left, Z the fb of the row, X the zeta. A sum is rounded and saturated as by shr16 (its
+ * byte move, the product with m), the top bit of the byte dropped being the rounding. Inline (its counts and
+ * displacements are constants): not in the small image.
+ */
+#define IT3R_ZETA4 1
+#define IT3R_ZETA_LEVEL_ASM(al, ah, d)                                                                      \
+    "ldd r14, Z+" d "\n\t" "ldd r15, Z+" d "+1\n\t"                                                          \
+    "mul " al ", r14\n\t" "add r10, r1\n\t" "adc r11, r17\n\t" "adc r16, r17\n\t"                                \
+    "mul " ah ", r14\n\t" "add r10, r0\n\t" "adc r11, r1\n\t" "adc r16, r17\n\t"                                 \
+    "mul " al ", r15\n\t" "add r10, r0\n\t" "adc r11, r1\n\t" "adc r16, r17\n\t"                                 \
+    "mul " ah ", r15\n\t" "add r11, r0\n\t" "adc r12, r1\n\t" "adc r13, r17\n\t"
+IT3R_FOLD static void it3r_zeta4(uint16_t *z, const uint16_t *fa, const uint16_t *fb, const it3r_shr16_t *c,
+                                 uint8_t na, uint8_t nb)
+{
+    __asm__ __volatile__(
+        "ldi r20, %[rows]\n"
+        "1:\tmovw r30, %[pa]\n\t"                       /* a row: its fa at the four levels */
+        "ld r2, Z\n\t" "ldd r3, Z+1\n\t" "ldd r4, Z+%[sa]\n\t" "ldd r5, Z+%[sa]+1\n\t"
+        "ldd r6, Z+2*%[sa]\n\t" "ldd r7, Z+2*%[sa]+1\n\t" "ldd r8, Z+3*%[sa]\n\t" "ldd r9, Z+3*%[sa]+1\n\t"
+        "adiw r30, 2\n\t" "movw %[pa], r30\n\t"
+        "movw r30, %[pb]\n\t"
+        "ldi r19, %[nkb]\n"
+        "2:\tclr r10\n\t" "clr r11\n\t" "movw r12, r10\n\t" "clr r16\n\t" "clr r17\n\t"   /* a zeta */
+        IT3R_ZETA_LEVEL_ASM("r2", "r3", "0") IT3R_ZETA_LEVEL_ASM("r4", "r5", "%[sb]")
+        IT3R_ZETA_LEVEL_ASM("r6", "r7", "2*%[sb]") IT3R_ZETA_LEVEL_ASM("r8", "r9", "3*%[sb]")
+        "add r12, r16\n\t" "adc r13, r17\n\t"
+        "adiw r30, 2\n\t"
+        "sbrs %[q2], 0\n\t" "rjmp 3f\n\t"
+        "mov r10, r11\n\t" "mov r11, r12\n\t" "mov r12, r13\n\t" "clr r13\n"
+        "3:\tmul r10, %[m]\n\t" "mov r10, r0\n\t" "mov r14, r1\n\t"
+        "mul r11, %[m]\n\t" "or r14, r0\n\t" "mov r15, r1\n\t"
+        "mul r12, %[m]\n\t" "or r15, r0\n\t" "mov r11, r1\n\t"
+        "mul r13, %[m]\n\t" "or r11, r0\n\t" "or r11, r1\n\t"
+        "brne 4f\n\t"                                   /* 2^16 or more before the rounding */
+        "lsl r10\n\t" "adc r14, r17\n\t" "adc r15, r17\n\t"
+        "brcc 5f\n"
+        "4:\tclr r14\n\t" "dec r14\n\t" "mov r15, r14\n"
+        "5:\tst X+, r14\n\t" "st X+, r15\n\t"
+        "dec r19\n\t" "breq 6f\n\t" "rjmp 2b\n"     /* (brne reaches 63 words back) */
+        "6:\tcpi r20, %[half]\n\t" "brne 7f\n\t" "movw %[pb], r30\n"   /* the last row of side 0: fb of side 1 */
+        "7:\tdec r20\n\t" "breq 8f\n\t" "rjmp 1b\n"
+        "8:\tclr r1"
+        : [pa] "+r"(fa), [pb] "+r"(fb), [z] "+x"(z)
+        : [m] "r"(c->m), [q2] "r"(c->q2), [rows] "M"(2u * na), [half] "M"(na + 1u), [nkb] "M"(nb),
+          [sa] "n"(4u * na), [sb] "n"(4u * nb)
+        : "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "r13", "r14", "r15", "r16", "r17",
+          "r19", "r20", "r30", "r31", "memory");
+}
+#endif
+
+#if defined(__AVR_ARCH__) && defined(__AVR_HAVE_MUL__) && !defined(IT3R_SMALL_CODE)
+/*
+ * One side of the sparse FLS's output and update on AVR, each a loop over its n firing rules k in one asm
+ * block (inline: n, x and the box are constants; not in the small image). Registers: Z walks z, then
+ * addresses theta; X walks idx; r2..r5 the theta of rule k (th[idx[k]]), r6:r7 its low word; r16:r17 z[k];
+ * r11..r15 the product (bytes 1 .. 5), r18 = 0, r19 the rules left (theta_update: on the stack, r8 r9
+ * r10 r19 hold g).
+ */
+#define IT3R_THETA_ASM 1
+#include <stddef.h>                                 /* offsetof: the words' offsets in the state, constants */
+/* r11..r15 = bytes 1 .. 5 of a z, a (four registers) signed, z in r16:r17 */
+#define IT3R_MUL32XZ_ASM(a0, a1, a2, a3)                                                                     \
+    "mul " a0 ", r16\n\t" "mov r11, r1\n\t"                                                                  \
+    "mul " a1 ", r17\n\t" "movw r12, r0\n\t"                                                                 \
+    "mul " a3 ", r17\n\t" "movw r14, r0\n\t"                                                                 \
+    "mul " a1 ", r16\n\t" "add r11, r0\n\t" "adc r12, r1\n\t" "adc r13, r18\n\t" "adc r14, r18\n\t" "adc r15, r18\n\t" \
+    "mul " a0 ", r17\n\t" "add r11, r0\n\t" "adc r12, r1\n\t" "adc r13, r18\n\t" "adc r14, r18\n\t" "adc r15, r18\n\t" \
+    "mul " a2 ", r16\n\t" "add r12, r0\n\t" "adc r13, r1\n\t" "adc r14, r18\n\t" "adc r15, r18\n\t"             \
+    "mul " a3 ", r16\n\t" "add r13, r0\n\t" "adc r14, r1\n\t" "adc r15, r18\n\t"                               \
+    "mul " a2 ", r17\n\t" "add r13, r0\n\t" "adc r14, r1\n\t" "adc r15, r18\n\t"                               \
+    "sbrc " a3 ", 7\n\t" "sub r14, r16\n\t" "sbrc " a3 ", 7\n\t" "sbc r15, r17\n\t"
+/* the next rule: z[k] into r16:r17, X at idx[k + 1], Z = 2 idx[k] */
+#define IT3R_RULE_ASM                                                                                        \
+    "movw r30, %[z]\n\t" "ld r16, Z+\n\t" "ld r17, Z+\n\t" "movw %[z], r30\n\t"                               \
+    "ld r30, X+\n\t" "ld r31, X+\n\t" "lsl r30\n\t" "rol r31\n\t"
+
+/* acc + th[idx[k]] z[k] 2^-16 rounded over the n rules (acc + muls32x16 each): theta . zeta (18) */
+IT3R_FOLD static int32_t it3r_theta_zeta(int32_t acc, const int32_t *th, const uint16_t *idx, const uint16_t *z, uint8_t n)
+{
+    __asm__ __volatile__(
+        "ldi r19, %[n]\n\t" "clr r18\n"
+        "1:\t" IT3R_RULE_ASM
+        "lsl r30\n\t" "rol r31\n\t" "add r30, %A[th]\n\t" "adc r31, %B[th]\n\t"
+        "ld r2, Z\n\t" "ldd r3, Z+1\n\t" "ldd r4, Z+2\n\t" "ldd r5, Z+3\n\t"
+        IT3R_MUL32XZ_ASM("r2", "r3", "r4", "r5")
+        "lsl r11\n\t"                                   /* the rounding: bit 15 into the carry */
+        "adc %A[acc], r12\n\t" "adc %B[acc], r13\n\t" "adc %C[acc], r14\n\t" "adc %D[acc], r15\n\t"
+        "dec r19\n\t" "breq 2f\n\t" "rjmp 1b\n"
+        "2:\tsubi r26, lo8(2*%[n])\n\t" "sbci r27, hi8(2*%[n])\n\t" "clr r1"   /* X back at idx */
+        : [acc] "+r"(acc), [z] "+r"(z)
+        : [x] "x"(idx), [th] "r"(th), [n] "M"(n)
+        : "r2", "r3", "r4", "r5", "r11", "r12", "r13", "r14", "r15", "r16", "r17", "r18", "r19", "r30", "r31", "memory");
+    return acc;
+}
+
+/*
+ * (36) over the n rules: (hi, lo)[idx[k]] += floor(*g z[k] 2^-x), x = 8 or 16, kept in the box [lo, hi]; hi,
+ * lo the words at offh, offl (constants) from base; each bound and hi1 (hi plus 1 LSB) as h 2^16 + l. Z
+ * first reads g; X is back at idx after.
+ */
+#define IT3R_LD48_ASM(h, l)                                                                                  \
+    "ldi r16, lo8(%[" l "])\n\t" "mov r6, r16\n\t" "ldi r16, hi8(%[" l "])\n\t" "mov r7, r16\n\t"             \
+    "ldi r16, lo8(%[" h "])\n\t" "mov r2, r16\n\t" "ldi r16, hi8(%[" h "])\n\t" "mov r3, r16\n\t"             \
+    "ldi r16, hlo8(%[" h "])\n\t" "mov r4, r16\n\t" "ldi r16, hhi8(%[" h "])\n\t" "mov r5, r16\n\t"
+#define IT3R_CP48_ASM(h, l)                                                                                  \
+    "ldi r16, lo8(%[" l "])\n\t" "cp r6, r16\n\t" "ldi r16, hi8(%[" l "])\n\t" "cpc r7, r16\n\t"              \
+    "ldi r16, lo8(%[" h "])\n\t" "cpc r2, r16\n\t" "ldi r16, hi8(%[" h "])\n\t" "cpc r3, r16\n\t"             \
+    "ldi r16, hlo8(%[" h "])\n\t" "cpc r4, r16\n\t" "ldi r16, hhi8(%[" h "])\n\t" "cpc r5, r16\n\t"
+/* add: the increment's bytes (r11 .. r15, r16 its sign byte) added to the 48 bits r6 r7 r2 .. r5 */
+#define IT3R_THETA_UPDATE_ASM(add)                                                                           \
+    __asm__ __volatile__(                                                                                    \
+        "ld r8, Z\n\t" "ldd r9, Z+1\n\t" "ldd r10, Z+2\n\t" "ldd r19, Z+3\n\t"   /* g */                        \
+        "ldi r16, %[n]\n\t" "push r16\n\t" "clr r18\n"                                                       \
+        "1:\t" IT3R_RULE_ASM                                                                                 \
+        "add r30, %A[base]\n\t" "adc r31, %B[base]\n\t" "subi r30, lo8(-(%[offl]))\n\t" "sbci r31, hi8(-(%[offl]))\n\t" \
+        "ld r6, Z\n\t" "ldd r7, Z+1\n\t"                                                                     \
+        "lsl r30\n\t" "rol r31\n\t" "sub r30, %A[base]\n\t" "sbc r31, %B[base]\n\t"   /* Z at the high word */  \
+        "subi r30, lo8(2*(%[offl])-(%[offh]))\n\t" "sbci r31, hi8(2*(%[offl])-(%[offh]))\n\t"               \
+        "ld r2, Z\n\t" "ldd r3, Z+1\n\t" "ldd r4, Z+2\n\t" "ldd r5, Z+3\n\t"                                 \
+        IT3R_MUL32XZ_ASM("r8", "r9", "r10", "r19")                                                           \
+        "clr r16\n\t" "sbrc r15, 7\n\t" "com r16\n\t"                                                        \
+        add                                                                                                  \
+        "ldi r16, hhi8(%[h1])\n\t" "cp r5, r16\n\t" "brge 5f\n\t"   /* the top byte inside: so is the rest */  \
+        "ldi r16, hhi8(%[lh])\n\t" "cp r16, r5\n\t" "brlt 3f\n"                                              \
+        "5:\t" IT3R_CP48_ASM("h1", "l1") "brlt 2f\n\t" IT3R_LD48_ASM("hh", "hl") "rjmp 3f\n"   /* above */      \
+        "2:\t" IT3R_CP48_ASM("lh", "ll") "brge 3f\n\t" IT3R_LD48_ASM("lh", "ll")         /* below the box */    \
+        "3:\tst Z, r2\n\t" "std Z+1, r3\n\t" "std Z+2, r4\n\t" "std Z+3, r5\n\t"                             \
+        "add r30, %A[base]\n\t" "adc r31, %B[base]\n\t"                                                      \
+        "subi r30, lo8((%[offh])-2*(%[offl]))\n\t" "sbci r31, hi8((%[offh])-2*(%[offl]))\n\t"                 \
+        "lsr r31\n\t" "ror r30\n\t"                                    /* back at the low word */               \
+        "st Z, r6\n\t" "std Z+1, r7\n\t"                                                                     \
+        "pop r16\n\t" "dec r16\n\t" "breq 4f\n\t" "push r16\n\t" "rjmp 1b\n"                                  \
+        "4:\tsubi r26, lo8(2*%[n])\n\t" "sbci r27, hi8(2*%[n])\n\t" "clr r1"                                 \
+        : [z] "+r"(z), [gp] "+z"(g)                                                                          \
+        : [x] "x"(idx), [base] "r"(base), [offh] "i"(offh), [offl] "i"(offl), [n] "M"(n),                       \
+          [h1] "i"(hi1h), [l1] "i"(hi1l), [hh] "i"(hih), [hl] "i"(hil), [lh] "i"(loh), [ll] "i"(lol)             \
+        : "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "r13", "r14", "r15", "r16", "r17", "r18", \
+          "r19", "memory")
+IT3R_FOLD static void it3r_theta_update(void *base, uint16_t offh, uint16_t offl, const uint16_t *idx, const uint16_t *z,
+                                        uint8_t n, const int32_t *g, uint8_t x, int32_t hih, uint16_t hil, int32_t hi1h,
+                                        uint16_t hi1l, int32_t loh, uint16_t lol)
+{
+    if (x == 16u) {
+        IT3R_THETA_UPDATE_ASM("add r6, r12\n\t" "adc r7, r13\n\t" "adc r2, r14\n\t" "adc r3, r15\n\t"
+                              "adc r4, r16\n\t" "adc r5, r16\n\t");
+    } else {
+        IT3R_THETA_UPDATE_ASM("add r6, r11\n\t" "adc r7, r12\n\t" "adc r2, r13\n\t" "adc r3, r14\n\t"
+                              "adc r4, r15\n\t" "adc r5, r16\n\t");
+    }
+}
+#endif
+
 /* it3gen: end runtime */
 
 #endif /* IT3R_FIXED_H */

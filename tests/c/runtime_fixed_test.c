@@ -10,10 +10,12 @@
  * MAX_FAIL_LINES per function), "sum <function> <hex>" per function (a hash of its results: the
  * same in every build), "worst <what>: <value>" lines, then "checks N failures M"; exit status 1
  * on a failure.
- * THIN=n makes every sweep 2^n times sparser (for simavr); PART=1 or 2 runs one half of the
- * functions (the ATmega328P's flash holds half of them at a time), the other half not compiled in.
+ * THIN=n makes every sweep 2^n times sparser (for simavr); PART=1, 2 or 3 runs one part of the
+ * functions (the ATmega328P's flash holds one at a time; 3: the sparse FLS's kernels), the others not
+ * compiled in.
  */
 #include <float.h>
+#include <stddef.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -27,10 +29,10 @@
 #endif
 #define MAX_FAIL_LINES 5000u                /* per function */
 #if defined(PART)
-#pragma GCC diagnostic ignored "-Wunused-function"   /* the other half's cases */
-#define HALF(n) (PART == (n))
+#pragma GCC diagnostic ignored "-Wunused-function"   /* the other parts' cases */
+#define IN_PART(n) (PART == (n))
 #else
-#define HALF(n) 1
+#define IN_PART(n) 1
 #endif
 
 typedef struct {
@@ -46,6 +48,10 @@ typedef struct {
 #define IT3R_ROM_I32(ptr) ((int32_t)pgm_read_dword(ptr))
 #endif
 #include "it3r_fixed.h"
+#if defined(__AVR_ARCH__) && defined(PART) && PART == 3 && !defined(IT3R_SMALL_CODE) \
+    && !(defined(IT3R_ZETA4) && defined(IT3R_THETA_ASM))
+#error "the sparse FLS's kernels are not in the AVR image"
+#endif
 
 #define STEP(s) ((uint32_t)(s) << THIN)     /* stride of a sweep */
 #define COUNT(n) ((uint32_t)(n) >> THIN)    /* number of cases of a sweep */
@@ -815,6 +821,168 @@ static void case_acc(uint32_t a, uint32_t b)
           (int64_t)hi2 * 65536 + lo2, want);
 }
 
+/* ---- the kernels of the sparse FLS (type reduction, theta . zeta, the update (36)) ------------- */
+
+
+/* theta . zeta (18) and the update (36) of four firing rules of eight consequents, x = 8 and 16, as the
+   sparse FLS forms them (it3r_theta_zeta, it3r_theta_update on AVR) */
+typedef struct {
+    int32_t hi[8];
+    uint16_t lo[8];
+} theta_t;
+
+static void case_theta(uint8_t x16)
+{
+    static const int32_t hih = 0x10000000, loh = -0x10000000;          /* the box [loh 2^16 + 7, hih 2^16 + 9] */
+    static const uint16_t hil = 9u, lol = 7u;
+    theta_t th, want;
+    uint16_t z[4], idx[4];
+    int32_t g = (int32_t)rnd(), acc = 0, acc_want = 0;
+    uint8_t k;
+    for (k = 0; k < 8u; k++) {
+        th.hi[k] = (int32_t)(rnd() >> 2) - (int32_t)0x20000000;         /* |hi| < 2^29: beyond the box too */
+        th.lo[k] = (uint16_t)rnd();
+    }
+    for (k = 0; k < 4u; k++) {
+        idx[k] = (uint16_t)(2u * k + (rnd() & 1u));
+        z[k] = (uint16_t)rnd();
+    }
+    want = th;
+    for (k = 0; k < 4u; k++) {
+        int64_t v = (int64_t)want.hi[idx[k]] * 65536 + want.lo[idx[k]];
+        acc_want += (int32_t)(((int64_t)want.hi[idx[k]] * z[k] + 0x8000) >> 16);
+        v += ((int64_t)g * z[k]) >> (x16 ? 16 : 8);
+        if (v > (int64_t)hih * 65536 + hil) {
+            v = (int64_t)hih * 65536 + hil;
+        } else if (v < (int64_t)loh * 65536 + lol) {
+            v = (int64_t)loh * 65536 + lol;
+        }
+        want.hi[idx[k]] = (int32_t)(v >> 16);
+        want.lo[idx[k]] = (uint16_t)v;
+    }
+#if defined(IT3R_THETA_ASM)
+    acc = it3r_theta_zeta(acc, th.hi, idx, z, 4u);
+    if (x16) {
+        it3r_theta_update(&th, offsetof(theta_t, hi), offsetof(theta_t, lo), idx, z, 4u, &g, 16u, hih, hil, hih, hil + 1u,
+                          loh, lol);
+    } else {
+        it3r_theta_update(&th, offsetof(theta_t, hi), offsetof(theta_t, lo), idx, z, 4u, &g, 8u, hih, hil, hih, hil + 1u,
+                          loh, lol);
+    }
+#else
+    acc = acc_want;                     /* the C of the template: checked by the hash against the kernels */
+    th = want;
+#endif
+    mix((uint32_t)acc);
+    check(acc == acc_want, "theta . zeta", g, x16, acc, acc_want);
+    for (k = 0; k < 8u; k++) {
+        mix((uint32_t)th.hi[k]);
+        mix(th.lo[k]);
+        check(th.hi[k] == want.hi[k] && th.lo[k] == want.lo[k], "theta += g zeta 2^-x in the box", g, k,
+              (int64_t)th.hi[k] * 65536 + th.lo[k], (int64_t)want.hi[k] * 65536 + want.lo[k]);
+    }
+}
+
+static void test_theta(void)
+{
+    uint16_t r;
+    begin("theta");
+    for (r = 0; r < 512u; r++) {
+        case_theta((uint8_t)(r & 1u));
+    }
+    end();
+}
+
+static void test_shr16(void)
+{
+    int16_t sh;
+    uint32_t k;
+    begin("shr16");
+    for (sh = -2; sh <= 40; sh++) {
+        it3r_shr16_t c;
+        uint8_t ok = it3r_shr16_plan(&c, sh);
+        check(ok == (sh >= 1 && sh <= IT3R_SHR16_MAX), "plan in range", 0, sh, ok, sh >= 1 && sh <= IT3R_SHR16_MAX);
+        mix(ok);
+        for (k = 0; ok && k < COUNT(4096u) + N_EDGES32; k++) {
+            uint32_t zs = (k < N_EDGES32 ? edges32[k] : rnd()) >> 1;            /* zs < 2^31 */
+            uint16_t got = it3r_shr16(zs + c.half, &c), want = it3r_scale16(zs, sh);
+            mix(got);
+            check(got == want, "shr16(zs + half) = scale16(zs, sh)", zs, sh, got, want);
+        }
+    }
+    end();
+}
+
+/* the zeta of a four-level FLS with na, nb rule groups per side, as the sparse FLS forms it (templates/fls_fixed_sparse.c.j2) */
+static void case_zeta4(int16_t sh)
+{
+    const uint8_t na = 2u, nb = 4u;                 /* unequal strides, two rows a side */
+    uint16_t fa[4][2][4], fb[4][2][4], got[2][16];
+    uint8_t q, side, i, j;
+    it3r_shr16_t c;
+    for (q = 0; q < 4u; q++) {
+        for (side = 0; side < 2u; side++) {
+            for (i = 0; i < 4u; i++) {
+                fa[q][side][i] = (uint16_t)rnd();
+                fb[q][side][i] = (uint16_t)rnd();
+            }
+        }
+    }
+    (void)it3r_shr16_plan(&c, sh);
+#if defined(IT3R_ZETA4)
+    {                                   /* the arrays as the kernel reads them: [q][side][na], [q][side][nb] */
+        uint16_t ga[4 * 2 * 4], gb[4 * 2 * 4];
+        for (q = 0; q < 4u; q++) {
+            for (side = 0; side < 2u; side++) {
+                for (i = 0; i < na; i++) {
+                    ga[(q * 2u + side) * na + i] = fa[q][side][i];
+                }
+                for (j = 0; j < nb; j++) {
+                    gb[(q * 2u + side) * nb + j] = fb[q][side][j];
+                }
+            }
+        }
+        it3r_zeta4(got[0], ga, gb, &c, 2u, 4u);
+        for (side = 0; side < 2u; side++) {             /* got[side][k] at got[0][side na nb + k] */
+            for (i = 0; i < na * nb; i++) {
+                got[side][i] = (&got[0][0])[side * na * nb + i];
+            }
+        }
+    }
+#endif
+    for (side = 0; side < 2u; side++) {
+        for (i = 0; i < na; i++) {
+            for (j = 0; j < nb; j++) {
+                uint32_t zs = 0;
+                uint16_t want;
+                for (q = 0; q < 4u; q++) {
+                    zs += (uint32_t)(((uint64_t)fa[q][side][i] * fb[q][side][j]) >> 8);
+                }
+                want = it3r_scale16(zs, sh);
+#if !defined(IT3R_ZETA4)
+                got[side][i * nb + j] = want;   /* the C of the template: checked by the hash against the kernel */
+#endif
+                mix(got[side][i * nb + j]);
+                check(got[side][i * nb + j] == want, "zeta = scale16(sum_q floor(fa fb 2^-8), sh)", zs, sh,
+                      got[side][i * nb + j], want);
+            }
+        }
+    }
+}
+
+static void test_zeta4(void)
+{
+    int16_t sh;
+    uint8_t r;
+    begin("zeta4");
+    for (sh = 1; sh <= 16; sh++) {
+        for (r = 0; r < 16u; r++) {
+            case_zeta4(sh);
+        }
+    }
+    end();
+}
+
 /* ---- main ----------------------------------------------------------------------------------- */
 
 #if defined(__AVR_ARCH__)
@@ -854,7 +1022,7 @@ int main(void)
     UCSR0B = (uint8_t)(1u << TXEN0);
     stdout = &uart;
 #endif
-    if (HALF(1)) {
+    if (IN_PART(1)) {
         test_sat();
         test_abs();
         test_clamp64();
@@ -868,7 +1036,7 @@ int main(void)
         run("muls32x16", sweep32x16, case_muls32x16);
         run("mul48", sweep32x16, case_mul48);
     }
-    if (HALF(2)) {
+    if (IN_PART(2)) {
         run("mulhi", sweep32x32, case_mulhi);
         run("mulhi_xk", sweep32x32, case_mulhi_xk);
         run("mulhi3", sweep32x32, case_mulhi3);
@@ -886,6 +1054,11 @@ int main(void)
         run("acc", sweep32x16, case_acc);
         run("wmul", sweep32x32, case_wmul);
         run("wsum", sweep32x32, case_wsum);
+    }
+    if (IN_PART(3)) {
+        test_theta();
+        test_shr16();
+        test_zeta4();
     }
     printf("checks %lu failures %lu\n", (unsigned long)n_checks, (unsigned long)n_failures);
 #if defined(__AVR_ARCH__)
