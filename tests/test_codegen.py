@@ -3,6 +3,7 @@
 import binascii
 import ctypes
 import json
+import re
 import shutil
 import subprocess
 
@@ -138,6 +139,7 @@ def test_fixed_mode_has_no_floating_point_and_no_library(generated_examples, tmp
         assert all(s.startswith("rb_") for s in defined), defined   # every global symbol prefixed
         text = (gen / "rb_controller.c").read_text() + (gen / "rb_controller.h").read_text()
         assert "malloc" not in text and "#include <math.h>" not in text
+        assert set(re.findall(r"#\s*include\s*<([^>]+)>", text)) == {"stdint.h"}     # stdint.h only, every target
         if numeric == "fixed":
             assert "float" not in text and "double" not in text
 

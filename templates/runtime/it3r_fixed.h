@@ -1183,7 +1183,6 @@ IT3R_FOLD static void it3r_zeta4(uint16_t *z, const uint16_t *fa, const uint16_t
  * r10 r19 hold g).
  */
 #define IT3R_THETA_ASM 1
-#include <stddef.h>                                 /* offsetof: the words' offsets in the state, constants */
 /* r11..r15 = bytes 1 .. 5 of a z, a (four registers) signed, z in r16:r17 */
 #define IT3R_MUL32XZ_ASM(a0, a1, a2, a3)                                                                     \
     "mul " a0 ", r16\n\t" "mov r11, r1\n\t"                                                                  \
