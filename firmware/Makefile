@@ -14,7 +14,8 @@
 #   EXTRA_CFLAGS  more compiler flags (e.g. -fstack-usage)
 #   Relative GEN/OUT/EXTRA_SRCS paths are taken from firmware/ (make -C changes
 #   directory first): pass absolute paths from elsewhere.
-#   Board variables are documented in boards/<TARGET>/board.mk.
+#   Board variables are documented in boards/<TARGET>/board.mk (GEN_OPT: the optimisation of the
+#   generated controller's objects, after -Os).
 #
 # Board ports live in boards/<TARGET>/: board.mk sets the toolchain and flags,
 # the sources implement core/it3_hal.h (docs/firmware.md, "Adding a board").
@@ -45,6 +46,7 @@ endif
 IMAGES :=
 BOARD_DEPS :=
 POST_LINK :=
+GEN_OPT :=
 include $(BOARD_DIR)/board.mk
 
 WARN   := -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror
@@ -64,7 +66,7 @@ OBJS := $(patsubst $(FW_DIR)/core/%.c,$(OUT_DIR)/obj/core/%.o,$(CORE_SRCS)) \
 
 # Rebuild everything when the flags change (BENCH, BAUD, board variables, GEN).
 FLAGS_STAMP := $(OUT_DIR)/flags.txt
-FLAGS_TEXT  := $(CC) $(CFLAGS) | $(LDFLAGS) | $(GEN_DIR) | $(EXTRA_SRCS_ABS)
+FLAGS_TEXT  := $(CC) $(CFLAGS) $(GEN_OPT) | $(LDFLAGS) | $(GEN_DIR) | $(EXTRA_SRCS_ABS)
 
 .PHONY: all clean size
 all: $(OUT_DIR)/fw.elf $(addprefix $(OUT_DIR)/,$(IMAGES)) size
@@ -82,7 +84,7 @@ $(OUT_DIR)/obj/core/%.o: $(FW_DIR)/core/%.c $(FLAGS_STAMP)
 $(OUT_DIR)/obj/board/%.o: $(BOARD_DIR)/%.c $(FLAGS_STAMP)
 	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
 $(OUT_DIR)/obj/gen/%.o: $(GEN_DIR)/%.c $(FLAGS_STAMP)
-	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
+	$(CC) $(CFLAGS) $(GEN_OPT) -MMD -MP -c $< -o $@
 define EXTRA_RULE
 $(OUT_DIR)/obj/extra/$(notdir $(1:.c=.o)): $(1) $(FLAGS_STAMP)
 	$$(CC) $$(CFLAGS) -MMD -MP -c $$< -o $$@

@@ -11,12 +11,12 @@ from codegen.firmware import random_measurements
 from conftest import EXAMPLES, run_cli
 
 # Budgets for Example 2's fixed-point sparse step, exact and repeatable counts (instruction counting, a
-# cycle-accurate simulator), not timings: issue 12's measured 6,100 Cortex-M3 instructions and 44,000
-# ATmega328P cycles (max) with about 5 % headroom, so that a change that costs more shows here (the issue's
-# targets, 4,000 and 30,000, are not met yet). The ATmega328P protocol image's RAM, static plus the step's
-# stack reserve, within issue 4's 1,292 + 575 bytes: the FLS work area is static on the AVR since issue 12
-# (288 bytes moved from the stack), so the static figure alone no longer says what the budget meant.
-STEP_BUDGET = {"stm32f1": 6400, "atmega328p": 46000}
+# cycle-accurate simulator), not timings. The ATmega328P: issue 12's target, 30,000 cycles (measured worst
+# 29,294). The Cortex-M3: the measured worst 4,212 instructions with about 5 % headroom, so that a change that
+# costs more shows here (the issue's 4,000 is not met). The ATmega328P protocol image's RAM, static plus the
+# step's stack reserve, within issue 4's 1,292 + 575 bytes: the FLS work area is static on the AVR since
+# issue 12 (288 bytes moved from the stack), so the static figure alone no longer says what the budget meant.
+STEP_BUDGET = {"stm32f1": 4400, "atmega328p": 30000}
 AVR_RAM_WITH_STACK = 1292 + 575
 
 

@@ -20,4 +20,6 @@ ARCH_LDFLAGS := -mcpu=cortex-m3 -mthumb -mfloat-abi=soft -nostartfiles --specs=n
                 -Wl,--defsym=__it3_flash_size=$(STM32_FLASH) -Wl,--defsym=__it3_ram_size=$(STM32_RAM) \
                 -Wl,--defsym=__it3_stack_min=$(STM32_STACK_MIN)
 IMAGES       := fw.hex fw.bin
+# the generated step compiled for speed (its loops unrolled: the flash is ample), the rest for size
+GEN_OPT      := -O2 -funroll-loops
 BOARD_DEPS   := $(BOARD_DIR)/stm32f1.ld
