@@ -257,14 +257,16 @@ def test_flash_dry_run(fj_images, tmp_path):
 def test_build_falls_back_to_small_code_when_the_fast_image_overflows_flash(tmp_path, monkeypatch):
     """An AVR design that fits only without the inlined products is built with <P>_SMALL_CODE.
 
-    Example 2's fast image takes about 27 KB of flash and its small one about
-    20 KB: with the flash set to 24 KB the build must come back small and fitting.
+    With the flash set one byte short of Example 2's fast image (about 24 KB; its small one takes a few
+    KB less) the build must come back small and fitting.
     """
     import dataclasses
 
     from codegen import firmware, pipeline
     from codegen.config import load_config
-    limit = 24 * 1024
+    fast = pipeline.build(load_config(FJ), tmp_path / "fast", "atmega328p")
+    assert not fast["small_code"]
+    limit = fast["flash_bytes"] - 1
     monkeypatch.setitem(firmware.TARGETS, "atmega328p",
                         dataclasses.replace(firmware.TARGETS["atmega328p"], flash_bytes=limit))
     image = pipeline.build(load_config(FJ), tmp_path, "atmega328p")
