@@ -262,6 +262,13 @@ def test_a_sweep_on_a_running_scheduler(write_config, tmp_path, capsys, schedule
 
 
 @pytest.mark.slow
+def _interruptible() -> None:
+    """In the child before exec: SIGINT at its default and unblocked, as in a shell's foreground job,
+    whatever the test runner's own disposition (ignored and blocked signals are inherited across exec)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def test_ctrl_c_cancels_the_runs_and_closes_the_cluster(write_config, tmp_path):
     """SIGINT to the process group, as a terminal's ctrl-C: exit 130, one line, no worker left."""
     psutil = pytest.importorskip("psutil")
@@ -269,7 +276,7 @@ def test_ctrl_c_cancels_the_runs_and_closes_the_cluster(write_config, tmp_path):
                              "--variants", "type3", "--duration", "1", "--workers", "1",
                              "--out", str(tmp_path / "out")],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_interruptible)
     try:
         for line in proc.stderr:                       # wait until the runs are submitted
             if "0/40 runs" in line:
