@@ -81,6 +81,22 @@ def _emulator(target, elf, tmp_path):
     return emulators.qemu_stm32f1(elf, log_dir=tmp_path)
 
 
+def _lockstep_as_host(board, layout, lib, meas):
+    """The board reset and stepped in lockstep over the measurements, every control value equal to the
+    host library's bit for bit; the board stopped after. Returns the host library's state."""
+    host_state = lib.new_state()
+    board.connect()
+    board.reset()
+    board.start(P.Mode.LOCKSTEP, 0)
+    ctrl = BoardController(board, layout)
+    state = ctrl.initial_state()
+    for y, refs in meas:
+        u_board, state, _ = ctrl.step(state, y, refs)
+        assert np.array_equal(u_board, lib.step(host_state, *lib.quantize(y, refs)))
+    board.stop()
+    return host_state
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("target", ["host", pytest.param("stm32f1", marks=pytest.mark.emulator),
                                     pytest.param("atmega328p", marks=pytest.mark.emulator)])
@@ -89,20 +105,9 @@ def test_board_learns_exactly_what_the_host_c_learns(fj_images, target, tmp_path
     written back to a reset board they read back identical; a corrupted image is refused.
     On the ATmega328P this is what holds the AVR-only asm of the step (products, adds) to the portable C."""
     images, layout, lib = fj_images
-    meas = _measurements(300)
-    host_state = lib.new_state()
     with _emulator(target, images[target]["elf"], tmp_path) as emu, \
             Board(emu.url, timeout_s=5.0, log_path=tmp_path / "serial.log") as board:
-        board.connect()
-        board.reset()
-        board.start(P.Mode.LOCKSTEP, 0)
-        ctrl = BoardController(board, layout)
-        state = ctrl.initial_state()
-        for y, refs in meas:
-            u_board, state, _ = ctrl.step(state, y, refs)
-            u_host = lib.step(host_state, *lib.quantize(y, refs))
-            assert np.array_equal(u_board, u_host)
-        board.stop()
+        host_state = _lockstep_as_host(board, layout, lib, _measurements(300))
         image = board.read_params(layout["export_bytes"])
         assert image == lib.export(host_state)
         assert image != lib.export(lib.new_state())        # it learned something
@@ -129,18 +134,9 @@ def test_avr_step_of_example1_is_the_host_step(tmp_path):
     """Example 1 (a one-input b reading a's memberships, one-input cut groups) on the ATmega328P: every
     control value and the learned parameters equal the host C's, bit for bit (the AVR-only asm paths)."""
     images, layout, lib = _images(EXAMPLES / "patrol_robot.toml", tmp_path / "b", ("atmega328p",))
-    host_state = lib.new_state()
     with _emulator("atmega328p", images["atmega328p"]["elf"], tmp_path) as emu, \
             Board(emu.url, timeout_s=5.0, log_path=tmp_path / "serial.log") as board:
-        board.connect()
-        board.reset()
-        board.start(P.Mode.LOCKSTEP, 0)
-        ctrl = BoardController(board, layout)
-        state = ctrl.initial_state()
-        for y, refs in _measurements(300, EXAMPLES / "patrol_robot.toml"):
-            u_board, state, _ = ctrl.step(state, y, refs)
-            assert np.array_equal(u_board, lib.step(host_state, *lib.quantize(y, refs)))
-        board.stop()
+        host_state = _lockstep_as_host(board, layout, lib, _measurements(300, EXAMPLES / "patrol_robot.toml"))
         assert board.read_params(layout["export_bytes"]) == lib.export(host_state) != lib.export(lib.new_state())
 
 
