@@ -8,7 +8,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 IT3GEN := $(VENV)/bin/it3gen
 DEB_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm qemu-system-misc \
-                simavr gcc-avr avr-libc
+                simavr libsimavr-dev gcc-avr avr-libc
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 

@@ -27,7 +27,9 @@ from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, output_directory, write_json
 from . import robustness
+from .firmware import APPS
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
+from .robot_sim import FAULT_OF_KIND, RobotSimOptions
 from .sweep import DEFAULT_VARIANTS, VARIANTS, SweepOptions, SweepResult, parse_variants, parse_vary
 
 EXIT_FAILED = 1
@@ -336,13 +338,44 @@ def cmd_verify(args) -> int:
 
 def cmd_build(args) -> int:
     image = pipeline.build(_load(args), Path(args.out), args.target, _codegen_options(args),
-                           bench=args.bench)
+                           bench=args.bench, app=args.app)
     print(f"built {image['elf']} for {args.target} ({image['numeric']}, {image['fls_eval']} FLS"
           f"{', bench image' if args.bench else ''}"
           f"{', small code: the fast one does not fit' if image['small_code'] else ''}"
-          f"{', no PARAM_WRITE: no RAM for its staging buffer' if not image['param_write'] else ''})")
+          + (f", the {args.app} application at ts = {image['ts'] * 1e3:g} ms" if args.app else
+             f"{', no PARAM_WRITE: no RAM for its staging buffer' if not image['param_write'] else ''}") + ")")
+    if "reference" in image:
+        print(_reference_line(image["reference"]))
     print(f"flash {image['flash_bytes']} of {image['flash_limit']} bytes, static RAM {image['ram_bytes']} "
           f"+ {image['stack_reserve']} stack of {image['ram_limit']} bytes")
+    return 0
+
+
+def _reference_line(report: dict) -> str:
+    """One line of the on-board reference's report (codegen.robot.robot_files)."""
+    errors = ", ".join(f"{name} {value:.3g}" for name, value in report.get("max_error", {}).items())
+    size = f", {report['knots']} knots, {report['bytes']} bytes" if report.get("knots") else ""
+    return f"reference on board: {report['kind']}{size}" + (f"; max error {errors}" if errors else "")
+
+
+def cmd_robot_sim(args) -> int:
+    from .virtual_robot import parse_fault
+    config = _load(args)
+    out = Path(args.out)
+    faults = tuple(parse_fault(text) for text in args.fault or ())
+    options = RobotSimOptions(args.duration, faults, plots=not args.no_plot, progress=not args.quiet)
+    s = pipeline.robot_sim(config, out, options, _codegen_options(args))
+    ratio = s["rms_e_tail"] / s["rms_r"] if s["rms_e_tail"] is not None and s["rms_r"] else float("nan")
+    print(f"robot-sim {config.source}: {s['steps']} periods of {s['ts'] * 1e3:g} ms, "
+          f"{counted(s['deadline_misses'], 'deadline miss', 'deadline misses')}, longest period "
+          f"{s['step_cycles_max']} cycles, rms_e_tail {s['rms_e_tail']:.4g} m ({ratio:.3g} of rms_r; "
+          f"float {s['float_rms_e_tail']:.4g}), {counted(s['lost_steps'], 'lost step')}, "
+          f"faults: {', '.join(s['faults']) or 'none'}"
+          + (f", stopped at {s['stopped_at']:.3f} s" if s["stopped_at"] is not None else ""))
+    for entry in s["injected"]:
+        print(f"  {entry['kind']}@{entry['at']:g}: detected at {entry['detected_at']} s, drivers off "
+              f"{entry['stop_took']:.3f} s after the fault")
+    print(f"wrote {out}/robot.json, trace.csv, telemetry.csv and plots")
     return 0
 
 
@@ -619,6 +652,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p", "host"))
     _add_out(p, "output directory (gen/, build/, build.json)", required=True)
     p.add_argument("--bench", action="store_true", help="build the bench image instead of the protocol image")
+    p.add_argument("--app", choices=tuple(APPS), help="build this application (docs/robot.md) instead of the "
+                                                       "protocol server")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_build)
 
@@ -647,6 +682,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_out(p, "output directory (default out/hil)", default="out/hil")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_hil)
+
+    p = sub.add_parser("robot-sim", help="the robot firmware (--app patrol-robot) on the virtual robot (libsimavr)")
+    _add_config(p)
+    p.add_argument("--duration", type=_positive_float, help="simulated seconds (default: the config's duration)")
+    p.add_argument("--fault", action="append", metavar="KIND@SECONDS",
+                   help=f"inject a fault ({', '.join(FAULT_OF_KIND)}) at that time; repeatable")
+    p.add_argument("--no-plot", action="store_true", help="no PNG plots")
+    _add_out(p, "output directory (default out/robot-sim)", default="out/robot-sim")
+    _add_codegen_options(p)
+    p.set_defaults(func=cmd_robot_sim)
 
     p = sub.add_parser("bench", help="step cost on the emulated MCU (fixed, float, dense)")
     _add_config(p)

@@ -47,6 +47,12 @@ TARGETS = {
 }
 
 
+#: Applications with their own main (firmware/apps/<dir>/, docs/robot.md), by their --app name.
+APPS = {"patrol-robot": "patrol_robot"}
+#: The targets each application has a board layer for.
+APP_TARGETS = {"patrol-robot": ("atmega328p", "stm32f1")}
+
+
 class BuildError(RunFailed):
     """make or the compiler failed; one line."""
 
@@ -212,8 +218,10 @@ def check_fit(target: Target, size: dict) -> None:
                                       f"+ {size['stack_bytes']} of stack, the target has {target.ram_bytes}")
 
 
-def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False, defines: tuple[str, ...] = ()) -> Path:
-    """Build the firmware with firmware/Makefile (with -D for each of defines); returns the ELF."""
+def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False, defines: tuple[str, ...] = (),
+         app: str | None = None) -> Path:
+    """Build the firmware with firmware/Makefile (with -D for each of defines; the application ``app``, an
+    :data:`APPS` name, instead of the protocol server); returns the ELF."""
     if shutil.which("make") is None:
         raise BuildError("make is not installed (run make setup)")
     gen_dir, build_dir = Path(gen_dir).resolve(), Path(build_dir).resolve()
@@ -222,7 +230,8 @@ def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False, de
         extra += f" -DIT3P_MAX_PAYLOAD={AVR_MAX_PAYLOAD}u"
     stack = {"atmega328p": ["AVR_STACK_MIN=0"], "stm32f1": ["STM32_STACK_MIN=0"]}.get(target.name, [])
     cmd = ["make", "-s", "-C", str(resources.firmware_dir()), f"TARGET={target.name}", f"GEN={gen_dir}",
-           f"OUT={build_dir}", f"EXTRA_CFLAGS={extra}", *stack] + (["BENCH=1"] if bench else [])
+           f"OUT={build_dir}", f"EXTRA_CFLAGS={extra}", *stack] + (["BENCH=1"] if bench else []) \
+        + ([f"APP={APPS[app]}"] if app else [])
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         text = (proc.stderr + proc.stdout).splitlines()

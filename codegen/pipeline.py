@@ -46,6 +46,7 @@ from .paper_table1 import PAPER, differences, paper_example
 from .plants import Plant
 from .ranges import signal_ranges
 from .render import check_prefix, render
+from .robot_sim import RobotSimOptions
 from .simulate import (SimResult, build_scenario, config_fls, metrics, record_measurements, rms_rel_diff, run,
                        write_outputs)
 from .sweep import SweepOptions, SweepResult, run_sweep
@@ -360,8 +361,13 @@ def verify(config: Config, out: Path, options: CodegenOptions = CodegenOptions()
 
 def build(config: Config, out: Path, target: str, options: CodegenOptions = CodegenOptions(),
           bench: bool = False, recorded: list | None = None, drawn: list | None = None,
-          bench_steps: int | None = None, small_code: bool | None = None) -> dict:
+          bench_steps: int | None = None, small_code: bool | None = None, app: str | None = None) -> dict:
     """Generate and build a firmware image into ``out/gen`` and ``out/build``; build.json says what was built.
+
+    ``app`` (a :data:`codegen.firmware.APPS` name) builds that application instead of the protocol
+    server: for ``patrol-robot`` the controller designed at the robot's period ``[robot] ts``
+    (:func:`codegen.robot.design_config`) with ``robot_config.h`` and ``robot_tables.c`` beside it
+    (docs/robot.md); build.json then has the reference table's report.
 
     A bench image replays measurements: ``bench_steps`` (default
     :data:`codegen.firmware.BENCH_STEPS`) evenly spaced of ``recorded`` (per
@@ -374,24 +380,40 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     takes no parameter image). Raises DoesNotFit when the image exceeds the
     target.
     """
-    from .firmware import (BENCH_STEPS, TARGETS, bench_inputs, check_fit, glue_files, input_values, make, sizes,
-                           stack_reserve, step_stack)
+    from .firmware import (APP_TARGETS, BENCH_STEPS, TARGETS, bench_inputs, check_fit, glue_files, input_values,
+                           make, sizes, stack_reserve, step_stack)
     out = Path(out)
     if target not in TARGETS:
         raise ConfigError("--target", f"must be one of {', '.join(TARGETS)}, got {target!r}")
     spec = TARGETS[target]
+    reference = None
+    if app is not None:
+        from .robot import design_config, robot_files
+        if app not in APP_TARGETS:
+            raise ConfigError("--app", f"must be one of {', '.join(APP_TARGETS)}, got {app!r}")
+        if target not in APP_TARGETS[app]:
+            raise ConfigError("--target", f"--app {app} runs on {' or '.join(APP_TARGETS[app])}, not {target}")
+        if bench:
+            raise ConfigError("--bench", f"--app {app} has no bench image: bench the controller without --app")
+        config = design_config(config)
     if bench and recorded is None:
         recorded = bench_measurements(config, options)
     steps = {"recorded": min(BENCH_STEPS if bench_steps is None else bench_steps, len(recorded)),
              "random": len(drawn or ())} if bench else None
-    generated = generate(config, out / "gen", options,
-                         extra_files=lambda lay: glue_files(lay, bench_inputs(recorded, lay, steps["recorded"])
-                                                            + [input_values(lay, *m) for m in drawn or ()]
-                                                            if bench else None))
+    def firmware_files(lay: dict) -> dict[str, str]:
+        nonlocal reference
+        files = glue_files(lay, bench_inputs(recorded, lay, steps["recorded"])
+                           + [input_values(lay, *m) for m in drawn or ()] if bench else None)
+        if app is not None:
+            robot, reference = robot_files(config, lay)
+            files.update(robot)
+        return files
+
+    generated = generate(config, out / "gen", options, extra_files=firmware_files)
     layout = generated.layout
 
     def build_with(defines: tuple[str, ...]) -> tuple[Path, dict]:
-        elf = make(out / "gen", out / "build", spec, bench, defines)
+        elf = make(out / "gen", out / "build", spec, bench, defines, app)
         size = sizes(elf, spec)
         size["stack_bytes"] = stack_reserve(spec, step_stack(out / "build", layout["prefix"]))
         return elf, size
@@ -399,7 +421,7 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     small = f"{layout['prefix'].upper()}_SMALL_CODE"     # products not inlined (docs/fixed-point.md)
     candidates = {None: [()] + ([(small,)] if spec.small_code_fallback else []), False: [()],
                   True: [(small,)]}[small_code]
-    if not bench:                                  # on any target: no RAM for a second copy of the parameters
+    if not bench and app is None:                  # on any target: no RAM for a second copy of the parameters
         candidates += [defines + ("IT3_NO_PARAM_WRITE",) for defines in candidates]
     for defines in candidates:                     # the first that fits; the last one's error else
         last = defines == candidates[-1]
@@ -416,7 +438,10 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     image = {"target": target, "elf": str(elf), "flash_bytes": size["flash_bytes"], "ram_bytes": size["ram_bytes"],
              "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes, "stack_reserve": size["stack_bytes"],
              "numeric": layout["numeric"], "fls_eval": layout["fls_eval"], "prefix": layout["prefix"],
-             "bench": bench, "bench_steps": steps, "small_code": small in defines, "param_write": param_write}
+             "bench": bench, "bench_steps": steps, "small_code": small in defines,
+             "param_write": param_write and app is None, "app": app, "ts": config.ts}
+    if reference is not None:
+        image["reference"] = reference
     write_json(out / "build.json", image)
     check_fit(spec, size)
     return {**image, "gen": str(out / "gen"), "layout": layout}
@@ -449,6 +474,23 @@ def flash(command: list[str]) -> None:
         raise RunFailed(f"{command[0]} is not installed")
     if subprocess.run(command).returncode:
         raise RunFailed(f"{command[0]} failed")
+
+
+# ---------------------------------------------------------------- the robot application
+
+
+def robot_sim(config: Config, out: Path, options: RobotSimOptions, codegen: CodegenOptions = CodegenOptions()) -> dict:
+    """Build the patrol robot's firmware for the ATmega328P into ``out/firmware`` and run it on the virtual
+    robot (:mod:`codegen.robot_sim`); robot.json, trace.csv, telemetry.csv and plots in ``out``."""
+    from .robot import design_config
+    from .robot_sim import robot_sim as run_robot
+    if config.robot is None:
+        raise ConfigError("robot", "robot-sim runs the robot application: the config has no [robot] section "
+                                   "(docs/robot.md)")
+    if config.plant is None:
+        raise ConfigError("plant", "robot-sim simulates the robot's body with the config's plant: the config has none")
+    image = build(config, Path(out) / "firmware", "atmega328p", codegen, app="patrol-robot")
+    return run_robot(design_config(config), Path(out), image, options)
 
 
 # ---------------------------------------------------------------- boards in the loop

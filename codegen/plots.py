@@ -223,3 +223,41 @@ def ablation_figure(summary: dict):
     if len(outputs) > 1:
         ax.legend(fontsize=8)
     return fig
+
+
+def robot_figures(trace: dict, summary: dict) -> dict:
+    """The virtual robot's run (it3gen robot-sim): ``robot_tracking`` (r, the true position and the measured
+    y; the tracking error) and ``robot_drive`` (the force u, the step rate, lost steps and the robot's
+    state with each fault's onset)."""
+    t = trace["t"]
+    r, y = trace["r_um"] * 1e-6, trace["y_um"] * 1e-6
+    title = f"virtual robot, {summary['T']:g} s at ts = {summary['ts'] * 1e3:g} ms"
+    fig, ax = _axes(2, 1, 8.0, 2.4)
+    ax[0, 0].plot(t, r, lw=1.0, label="r")
+    ax[0, 0].plot(t, trace["position_true"], lw=1.0, label="true position")
+    ax[0, 0].plot(t, y, lw=0.8, ls="--", label="measured y")
+    ax[0, 0].set_ylabel("m")
+    ax[0, 0].legend(loc="upper right", fontsize=8)
+    ax[0, 0].set_title(title)
+    ax[1, 0].plot(t, (trace["position_true"] - r) * 1e3, lw=0.8)
+    ax[1, 0].set_ylabel("e = position - r (mm)")
+    ax[1, 0].set_xlabel("t (s)")
+    figures = {"robot_tracking": fig}
+
+    fig, ax = _axes(3, 1, 8.0, 2.0)
+    ax[0, 0].plot(t, trace["u_mN"] * 1e-3, lw=0.8)
+    ax[0, 0].set_ylabel("u (N)")
+    ax[0, 0].set_title(title)
+    ax[1, 0].plot(t, trace["rate"], lw=0.8, label="commanded rate")
+    ax[1, 0].set_ylabel("microsteps/s")
+    lost = ax[1, 0].twinx()
+    lost.plot(t, trace["lost_microsteps"], lw=0.8, color="tab:red", label="lost microsteps")
+    lost.set_ylabel("lost microsteps", color="tab:red")
+    ax[2, 0].step(t, trace["state"], where="post", lw=0.8)
+    ax[2, 0].set_yticks([0, 1, 2, 3, 4], ["boot", "running", "stopping", "stopped", "done"])
+    for entry in summary.get("injected", []):
+        ax[2, 0].axvline(entry["at"], color="tab:red", ls=":", lw=0.8)
+        ax[2, 0].annotate(entry["kind"], (entry["at"], 3.5), fontsize=8, color="tab:red")
+    ax[2, 0].set_xlabel("t (s)")
+    figures["robot_drive"] = fig
+    return figures

@@ -10,6 +10,8 @@
 #   BENCH  1: an image that times IT3_STEP on bench_inputs.h instead of serving
 #          the protocol ("C <cycles>" per step, then "DONE", then halt).
 #   BAUD   UART baud rate (default 1000000; ignored by the host target).
+#   APP    an application instead of the protocol server: apps/<APP>/ (its app.mk lists its sources;
+#          apps/patrol_robot: the robot of docs/robot.md, with robot_config.h and robot_tables.c in GEN)
 #   EXTRA_SRCS    more C files to link, e.g. a robot's hal_read_inputs/hal_write_outputs
 #   EXTRA_CFLAGS  more compiler flags (e.g. -fstack-usage)
 #   Relative GEN/OUT/EXTRA_SRCS paths are taken from firmware/ (make -C changes
@@ -21,6 +23,7 @@
 # the sources implement core/it3_hal.h (docs/firmware.md, "Adding a board").
 
 TARGET ?= host
+APP    ?=
 BENCH  ?= 0
 BAUD   ?= 1000000
 
@@ -43,30 +46,44 @@ $(error BENCH=1: no bench_inputs.h in GEN=$(GEN))
 endif
 endif
 
+ifneq ($(APP),)
+APP_DIR := $(FW_DIR)/apps/$(APP)
+ifeq ($(wildcard $(APP_DIR)/app.mk),)
+$(error APP=$(APP): no application $(APP_DIR) (apps: $(notdir $(wildcard $(FW_DIR)/apps/*))))
+endif
+endif
+
 IMAGES :=
 BOARD_DEPS :=
 POST_LINK :=
 GEN_OPT :=
 include $(BOARD_DIR)/board.mk
+APP_SRCS :=
+ifneq ($(APP),)
+include $(APP_DIR)/app.mk                  # sets APP_SRCS (portable and boards/$(TARGET)/ sources)
+endif
 
 WARN   := -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror
 CFLAGS := $(WARN) -Os -g -ffunction-sections -fdata-sections $(ARCH_CFLAGS) \
           -DIT3_BAUD=$(BAUD)u $(if $(filter 1,$(BENCH)),-DIT3_BENCH=1) \
-          -I$(FW_DIR)/core -I$(BOARD_DIR) -I$(GEN_DIR) $(EXTRA_CFLAGS)
+          -I$(FW_DIR)/core -I$(BOARD_DIR) $(if $(APP),-I$(APP_DIR) -I$(APP_DIR)/boards/$(TARGET)) \
+          -I$(GEN_DIR) $(EXTRA_CFLAGS)
 LDFLAGS := -Wl,--gc-sections -Wl,-Map=$(OUT_DIR)/fw.map $(ARCH_LDFLAGS) $(EXTRA_LDFLAGS)
 
-CORE_SRCS := $(FW_DIR)/core/it3_firmware.c $(FW_DIR)/core/it3_protocol.c
+# an application has its own main: the core contributes the protocol's framing only
+CORE_SRCS := $(if $(APP),,$(FW_DIR)/core/it3_firmware.c) $(FW_DIR)/core/it3_protocol.c
 GEN_SRCS  := $(wildcard $(GEN_DIR)/*.c)
 EXTRA_SRCS_ABS := $(abspath $(EXTRA_SRCS))
 
 OBJS := $(patsubst $(FW_DIR)/core/%.c,$(OUT_DIR)/obj/core/%.o,$(CORE_SRCS)) \
         $(patsubst $(BOARD_DIR)/%.c,$(OUT_DIR)/obj/board/%.o,$(BOARD_SRCS)) \
         $(patsubst $(GEN_DIR)/%.c,$(OUT_DIR)/obj/gen/%.o,$(GEN_SRCS)) \
+        $(patsubst $(FW_DIR)/apps/%.c,$(OUT_DIR)/obj/apps/%.o,$(APP_SRCS)) \
         $(foreach f,$(EXTRA_SRCS_ABS),$(OUT_DIR)/obj/extra/$(notdir $(f:.c=.o)))
 
 # Rebuild everything when the flags change (BENCH, BAUD, board variables, GEN).
 FLAGS_STAMP := $(OUT_DIR)/flags.txt
-FLAGS_TEXT  := $(CC) $(CFLAGS) $(GEN_OPT) | $(LDFLAGS) | $(GEN_DIR) | $(EXTRA_SRCS_ABS)
+FLAGS_TEXT  := $(CC) $(CFLAGS) $(GEN_OPT) | $(LDFLAGS) | $(GEN_DIR) | $(EXTRA_SRCS_ABS) | $(APP)
 
 .PHONY: all clean size
 all: $(OUT_DIR)/fw.elf $(addprefix $(OUT_DIR)/,$(IMAGES)) size
@@ -82,6 +99,9 @@ FORCE:
 $(OUT_DIR)/obj/core/%.o: $(FW_DIR)/core/%.c $(FLAGS_STAMP)
 	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
 $(OUT_DIR)/obj/board/%.o: $(BOARD_DIR)/%.c $(FLAGS_STAMP)
+	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
+$(OUT_DIR)/obj/apps/%.o: $(FW_DIR)/apps/%.c $(FLAGS_STAMP)
+	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
 $(OUT_DIR)/obj/gen/%.o: $(GEN_DIR)/%.c $(FLAGS_STAMP)
 	$(CC) $(CFLAGS) $(GEN_OPT) -MMD -MP -c $< -o $@
@@ -101,7 +121,7 @@ $(OUT_DIR)/fw.bin: $(OUT_DIR)/fw.elf
 	$(OBJCOPY) -O binary $< $@
 
 size: $(OUT_DIR)/fw.elf
-	@echo "$(TARGET)$(if $(filter 1,$(BENCH)), BENCH): $(OUT_DIR)/fw.elf"
+	@echo "$(TARGET)$(if $(APP), $(APP))$(if $(filter 1,$(BENCH)), BENCH): $(OUT_DIR)/fw.elf"
 	@$(SIZE) $<
 
 clean:

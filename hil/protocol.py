@@ -52,6 +52,7 @@ class MsgType(enum.IntEnum):
     PARAM_DATA = 0x85
     INFO_REPLY = 0x88
     LOG = 0x89
+    TELEM = 0x8A     # the robot application's telemetry (firmware/apps/patrol_robot/telemetry.h)
 
 
 MEAS, START, STOP, RESET = MsgType.MEAS, MsgType.START, MsgType.STOP, MsgType.RESET
@@ -459,6 +460,22 @@ def unpack_info(payload: bytes) -> Info:
     except UnicodeDecodeError:
         raise ValueError("INFO_REPLY prefix is not ASCII") from None
     return Info(*fields, prefix=prefix)
+
+
+# TELEM: robot_status_t then robot_extra_t, little-endian (telemetry.c); 42 bytes
+_TELEM = struct.Struct("<IiiiiIHHBiihHx")
+TELEM_FIELDS = ("period", "r_um", "y_um", "u_mN", "rate", "work_cycles_max", "faults", "misses", "state",
+                "odometry_um", "range_um", "accel_x", "dropped")
+
+
+def pack_telem(values: dict) -> bytes:
+    return _TELEM.pack(*(values[name] for name in TELEM_FIELDS))
+
+
+def unpack_telem(payload: bytes) -> dict:
+    """A TELEM payload as a dict of TELEM_FIELDS."""
+    values = _unpack_exact(_TELEM, payload, "TELEM")
+    return dict(zip(TELEM_FIELDS, values))
 
 
 def pack_log(text: str) -> bytes:

@@ -1,0 +1,170 @@
+"""``it3gen robot-sim``: the robot firmware on the virtual robot, its figures and its outputs.
+
+The firmware (``build --app patrol-robot`` for the ATmega328P) runs unchanged
+on the virtual robot (:mod:`codegen.virtual_robot`: libsimavr, the config's
+plant as casadi C, steppers, rangefinders, the MPU6050); what it did is read
+back from its trace (the firmware's ``robot_status`` each period and the true
+body) and its UART (TELEM frames). The figures of ``robot.json``:
+
+- ``rms_e_tail``, ``rms_r``, ``sqrt_sum_e2``: e = the TRUE position - r, the
+  tail being the last quarter of the run (as ``simulate``'s metrics);
+- ``float_rms_e_tail``: ``simulate`` of the same design (at the robot's period),
+  physics and seed over the same duration;
+- ``deadline_misses`` and ``step_cycles_max`` (the longest period's work: sensors,
+  step, drive and telemetry, interrupts included) as the firmware counted them;
+- ``lost_steps`` (full steps the motors slipped), ``faults`` (names),
+  ``stopped_at`` (when the drivers went off; null if they never did), and per
+  injected fault when it was injected, detected and stopped.
+
+A run fails (:class:`RunFailed`, exit 1) when a period overran, a fault came
+that was not injected, an injected fault did not end in a stop, or the robot
+lost the reference (``rms_e_tail`` above 5 % of ``rms_r`` with no fault injected).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hil.protocol import Decoder, MsgType, TELEM_FIELDS, unpack_telem
+
+from .config import Config
+from .errors import RunFailed
+from .fileio import atomic_write, write_json
+
+#: robot_status.faults bits (firmware/apps/patrol_robot/safety.h), by name
+FAULT_BITS = {"imu": 0x01, "range": 0x02, "lost_steps": 0x04, "obstacle": 0x08, "watchdog": 0x10,
+              "selftest": 0x20, "overflow": 0x40, "deadline": 0x80}
+#: the fault that each --fault kind must raise
+FAULT_OF_KIND = {"imu": "imu", "range": "range", "steps": "lost_steps", "obstacle": "obstacle",
+                 "watchdog": "watchdog"}
+STATES = {0: "boot", 1: "running", 2: "stopping", 3: "stopped", 4: "done"}
+LOST_RATIO = 0.05            # rms_e_tail / rms_r beyond which a run without faults counts as lost
+
+
+@dataclass(frozen=True)
+class RobotSimOptions:
+    duration: float | None = None          # simulated seconds (default: the config's duration)
+    faults: tuple[tuple[str, float], ...] = ()   # (kind, seconds) to inject
+    plots: bool = True
+    progress: bool = True
+
+
+def fault_names(bits: int) -> list[str]:
+    return [name for name, bit in FAULT_BITS.items() if bits & bit]
+
+
+def _first(mask: np.ndarray, t: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return float(t[idx[0]]) if idx.size else None
+
+
+def figures(trace: dict[str, np.ndarray], ts: float, microsteps: int, faults: tuple[tuple[str, float], ...]) -> dict:
+    """robot.json's figures from the virtual robot's trace (one row per firmware period)."""
+    t = trace["t"]
+    running = trace["period"] > 0
+    r = trace["r_um"] * 1e-6
+    e = (trace["position_true"] - r)[running]
+    n = e.size
+    tail = e[n - max(1, n // 4):] if n else e
+    bits = int(np.bitwise_or.reduce(trace["faults"].astype(np.int64))) if t.size else 0
+    stopped = trace["state"] >= 3
+    out = {
+        "steps": int(trace["period"].max()) if t.size else 0,
+        "deadline_misses": int(trace["misses"].max()) if t.size else 0,
+        "step_cycles_max": int(trace["work_cycles_max"].max()) if t.size else 0,
+        "rms_e_tail": float(np.sqrt(np.mean(tail ** 2))) if n else None,
+        "rms_r": float(np.sqrt(np.mean(r[running] ** 2))) if n else None,
+        "sqrt_sum_e2": float(np.sqrt(np.sum(e ** 2))) if n else None,
+        "lost_steps": int(trace["lost_microsteps"].max() // microsteps) if t.size else 0,
+        "faults": fault_names(bits),
+        "stopped_at": _first(stopped, t),
+    }
+    out["injected"] = []
+    for kind, at in faults:
+        bit = FAULT_BITS[FAULT_OF_KIND[kind]]
+        seen = _first((trace["faults"].astype(np.int64) & bit) != 0, t)
+        stop = _first(stopped & (t >= at), t)
+        out["injected"].append({"kind": kind, "at": at, "detected_at": seen, "stopped_at": stop,
+                                "stop_took": None if stop is None else stop - at})
+    return out
+
+
+def telemetry(uart: bytes) -> tuple[list[dict], dict]:
+    """The TELEM frames in the UART bytes, and the decoder's counters."""
+    decoder = Decoder()
+    frames = [dict(seq=f.seq, **unpack_telem(f.payload)) for f in decoder.feed(uart)
+              if f.type == MsgType.TELEM]
+    return frames, decoder.counters()
+
+
+def failure(summary: dict, faults: tuple[tuple[str, float], ...]) -> str | None:
+    """Why the run failed, or None."""
+    if summary["deadline_misses"]:
+        return f"{summary['deadline_misses']} deadline misses (longest period {summary['step_cycles_max']} cycles)"
+    expected = {FAULT_OF_KIND[kind] for kind, _ in faults}
+    if any(kind in ("imu", "range", "obstacle") and at == 0 for kind, at in faults):
+        expected.add("selftest")
+    unexpected = [f for f in summary["faults"] if f not in expected and f != "overflow"]
+    if unexpected:
+        return f"faults that were not injected: {', '.join(unexpected)}"
+    for entry in summary["injected"]:
+        if entry["stopped_at"] is None:
+            return f"the {entry['kind']} fault injected at {entry['at']:g} s did not stop the robot"
+    if not faults and summary["rms_e_tail"] is not None and summary["rms_r"]:
+        ratio = summary["rms_e_tail"] / summary["rms_r"]
+        if ratio > LOST_RATIO:
+            return f"the robot lost the reference: rms_e_tail / rms_r = {ratio:.3g} > {LOST_RATIO}"
+    return None
+
+
+def _write_csv(path: Path, names: list[str], rows) -> Path:
+    def write(f):
+        writer = csv.writer(f)
+        writer.writerow(names)
+        writer.writerows(rows)
+    return atomic_write(path, write)
+
+
+def float_rms_e_tail(config: Config, duration: float) -> float:
+    """simulate's rms_e_tail of the same design, physics and seed over ``duration``."""
+    from .simulate import build_scenario, metrics, run
+    return float(metrics(run(build_scenario(config, duration=duration)))["rms_e_tail"][0])
+
+
+def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOptions) -> dict:
+    """Run the built image (``build_image``: :func:`codegen.pipeline.build` with ``--app patrol-robot`` for
+    the ATmega328P, its config the design config at the robot's period) on the virtual robot; writes
+    robot.json, trace.csv, telemetry.csv and the plots into ``out``. Raises RunFailed (with robot.json
+    written) when the run failed."""
+    from .virtual_robot import run as run_virtual
+    out = Path(out)
+    duration = options.duration if options.duration is not None else config.duration
+    virtual = run_virtual(config, Path(build_image["elf"]), duration, list(options.faults), out,
+                          progress=options.progress)
+    trace = virtual.trace
+    summary = {"T": duration, "ts": config.ts, **figures(trace, config.ts, config.robot.microsteps, options.faults)}
+    summary["float_rms_e_tail"] = float_rms_e_tail(config, duration)
+    frames, counters = telemetry(virtual.uart_bytes)
+    summary["telemetry_frames"] = len(frames)
+    summary["telemetry_errors"] = counters
+    summary["virtual_robot"] = virtual.summary
+    summary["image"] = {k: build_image[k] for k in ("target", "flash_bytes", "ram_bytes", "stack_reserve")}
+
+    names = list(trace)
+    _write_csv(out / "trace.csv", names, zip(*(trace[n] for n in names)))
+    _write_csv(out / "telemetry.csv", ["seq", *TELEM_FIELDS], ([f["seq"], *(f[n] for n in TELEM_FIELDS)]
+                                                                 for f in frames))
+    if options.plots:
+        from .plots import robot_figures, save_png
+        for name, fig in robot_figures(trace, summary).items():
+            save_png(fig, out / f"{name}.png")
+    why = failure(summary, options.faults)
+    summary["failed"] = why
+    write_json(out / "robot.json", summary)
+    if why:
+        raise RunFailed(f"robot-sim: {why}; robot.json and trace.csv in {out}/")
+    return summary

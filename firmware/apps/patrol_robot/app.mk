@@ -1,0 +1,12 @@
+# The patrol robot application (docs/robot.md): its portable sources and its board layer.
+# GEN must hold the controller (it3_controller_api.h, <prefix>_controller.[ch]) and the robot's
+# generated robot_config.h and robot_tables.c (it3gen build --app patrol-robot writes them).
+ifeq ($(wildcard $(APP_DIR)/boards/$(TARGET)/robot_board.h),)
+$(error APP=$(APP): no board layer for TARGET=$(TARGET) (boards: $(notdir $(wildcard $(APP_DIR)/boards/*))))
+endif
+ifeq ($(wildcard $(GEN_DIR)/robot_config.h),)
+$(error APP=$(APP): no robot_config.h in GEN=$(GEN) (it3gen build --app patrol-robot generates it))
+endif
+APP_SRCS := $(addprefix $(APP_DIR)/,robot_app.c safety.c telemetry.c stepper_profile.c mpu6050.c sharp.c \
+              measure.c reference.c) \
+            $(wildcard $(APP_DIR)/boards/$(TARGET)/*.c)

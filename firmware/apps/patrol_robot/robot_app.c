@@ -1,0 +1,301 @@
+/*
+ * The patrol robot (Example 1 of the paper, section 6; docs/robot.md).
+ *
+ * At power-up: the reset cause, a self-test of every device, the IMU's rest
+ * bias; then, with nothing failed, one control period every ROBOT_TS_US:
+ *   1. the sensors: the IMU burst started last period, the rangefinders' latest
+ *      conversions (median-filtered), the step count;
+ *   2. y (measure.h: rangefinder, odometry or both fused with the IMU) and the
+ *      reference r, r', .., r^(n) of this period (reference.h);
+ *   3. the generated controller's step (IT3_STEP);
+ *   4. u -> acceleration -> velocity -> step rate (stepper_profile.h) -> the step timer;
+ *   5. the fault checks (safety.h); a fault ends the run in a controlled stop;
+ *   6. robot_status for the trace, and a TELEM frame every ROBOT_TELEMETRY_EVERY periods.
+ * No host is needed: the run starts by itself and ends when the reference ends.
+ */
+#include <stdint.h>
+
+#include "it3_hal.h"
+#include "it3_controller_api.h"
+#include "robot_hal.h"
+#include "robot_config.h"
+#include "measure.h"
+#include "mpu6050.h"
+#include "reference.h"
+#include "safety.h"
+#include "sharp.h"
+#include "stepper_profile.h"
+#include "telemetry.h"
+
+#define BIAS_SAMPLES 32u          /* IMU readings averaged at rest for the accelerometer's bias */
+#define ADC_WAIT_MS 20u           /* the self-test's bound on the first conversions */
+
+/* ---- configuration from robot_config.h -------------------------------------------- */
+
+static const stepper_profile_cfg_t k_drive = {
+    ROBOT_ACCEL_PER_U_Q16, ROBOT_U_FRAC, ROBOT_MAX_STEP_RATE, ROBOT_MAX_ACCEL, ROBOT_TS_US, ROBOT_STEP_TICK_HZ,
+};
+static const mpu6050_cfg_t k_imu = { ROBOT_IMU_DLPF, ROBOT_IMU_ACCEL_FS, ROBOT_IMU_GYRO_FS, ROBOT_IMU_SAMPLE_DIV };
+static const sharp_cfg_t k_range = {
+    robot_range_cal_mv, robot_range_cal_um, ROBOT_RANGE_CAL_N, ROBOT_RANGE_MIN_UM, ROBOT_RANGE_MAX_UM,
+    ROBOT_RANGE_MEDIAN, ROBOT_ADC_BITS, ROBOT_ADC_VREF_MV,
+};
+static const measure_cfg_t k_measure = {
+    ROBOT_MEASUREMENT, ROBOT_WALL_UM, ROBOT_UM_PER_STEP_Q16, ROBOT_IMU_ACCEL_UM_PER_LSB_Q8, ROBOT_IMU_AXIS,
+    ROBOT_FUSED_K1_Q16, ROBOT_FUSED_K2_Q16, ROBOT_TS_US,
+};
+
+/* ---- state ------------------------------------------------------------------------ */
+
+robot_status_t robot_status;      /* the period's outcome: telemetry and the virtual robot's trace */
+
+static IT3_STATE_T g_ctl;
+static IT3_INPUTS_T g_in;
+static IT3_OUTPUTS_T g_out;
+static safety_t g_safety;
+static stepper_profile_t g_drive;
+static sharp_t g_range, g_obstacle;
+static measure_t g_measure;
+static robot_extra_t g_extra;
+static uint8_t g_imu_raw[MPU6050_BURST_BYTES];
+static mpu6050_sample_t g_imu;
+static int32_t g_odometry_origin_um;  /* the rangefinder's y at boot: odometry counts from there */
+static uint32_t g_overflows;
+static uint16_t g_telem_seq;
+
+/* ---- helpers ----------------------------------------------------------------------- */
+
+/* A controller number (frac fractional bits) in micrometres: 1e6 / 2^6 = 15625, 32-bit only. */
+static int32_t q_to_um(int32_t q, int8_t frac)
+{
+    const int8_t shift = (int8_t)(frac - 14);         /* to Q14: |q| < 2^17 for 8 m */
+    const int32_t q14 = shift >= 0 ? q >> shift : q << (-shift);
+    return (int32_t)((q14 * 15625L) >> 8);           /* Q14 * 1e6 / 2^14 = * 15625 / 2^8 */
+}
+
+static int32_t steps_now(void)
+{
+    return (robot_stepper_position(0) + robot_stepper_position(1)) / 2;
+}
+
+static void drive(const stepper_profile_t *p)
+{
+    uint8_t reverse;
+    const uint32_t interval = stepper_profile_interval(p, &k_drive, &reverse);
+    uint8_t ch;
+    for (ch = 0; ch < ROBOT_STEPPERS; ch++) robot_stepper_command(ch, interval, reverse);
+}
+
+static void stop_drivers(void)
+{
+    uint8_t ch;
+    for (ch = 0; ch < ROBOT_STEPPERS; ch++) robot_stepper_command(ch, 0u, 0u);
+    robot_stepper_enable(0u);
+}
+
+static void send_telemetry(void)
+{
+    if (telemetry_send(g_telem_seq, &robot_status, &g_extra)) {
+        g_telem_seq++;
+    } else if (g_extra.dropped < 0xFFFFu) {
+        g_extra.dropped++;
+    }
+}
+
+/* ---- boot ---------------------------------------------------------------------------- */
+
+/* The first conversions of the rangefinders, bounded; 0 when they did not come. */
+static uint8_t wait_rangefinders(void)
+{
+    const uint32_t per_ms = hal_cpu_hz() / 1000u;
+    const uint32_t t0 = hal_cycles();
+    uint16_t counts;
+    uint8_t seen = 0u;
+    while ((uint32_t)(hal_cycles() - t0) < ADC_WAIT_MS * per_ms) {
+        if (robot_adc_latest(ROBOT_ADC_RANGE_CH, &counts)) {
+            seen = 1u;
+            (void)sharp_update(&g_range, &k_range, counts);
+        }
+        if (seen && g_range.count >= ROBOT_RANGE_MEDIAN) return 1u;
+    }
+    return seen;
+}
+
+/* The accelerometer's reading at rest along the drive axis (the robot stands still at boot). */
+static int8_t imu_bias(int32_t *bias)
+{
+    int32_t sum = 0;
+    uint8_t i;
+    for (i = 0; i < BIAS_SAMPLES; i++) {
+        int8_t rc = robot_i2c_read_reg(MPU6050_ADDR, MPU6050_ACCEL_XOUT_H, g_imu_raw, MPU6050_BURST_BYTES);
+        if (rc != ROBOT_I2C_OK) return rc;
+        mpu6050_decode(g_imu_raw, &g_imu);
+        sum += g_imu.accel[ROBOT_IMU_AXIS];
+        robot_watchdog_kick();
+    }
+    *bias = sum / (int32_t)BIAS_SAMPLES;
+    return ROBOT_I2C_OK;
+}
+
+/* Every device checked once; the faults found are latched. */
+static void self_test(void)
+{
+    int32_t bias = 0;
+    uint16_t counts;
+    if (mpu6050_init(&k_imu) != MPU6050_OK || imu_bias(&bias) != ROBOT_I2C_OK)
+        safety_raise(&g_safety, (uint16_t)(ROBOT_FAULT_IMU | ROBOT_FAULT_SELFTEST));
+    if (!wait_rangefinders() || g_range.out_of_range)
+        safety_raise(&g_safety, (uint16_t)(ROBOT_FAULT_RANGE | ROBOT_FAULT_SELFTEST));
+#if ROBOT_OBSTACLE_UM > 0
+    if (!robot_adc_latest(ROBOT_ADC_OBSTACLE_CH, &counts))
+        safety_raise(&g_safety, (uint16_t)(ROBOT_FAULT_OBSTACLE | ROBOT_FAULT_SELFTEST));
+#else
+    (void)counts;
+#endif
+    measure_init(&g_measure, bias);
+    g_odometry_origin_um = measure_range_y(&k_measure, g_range.distance_um);
+}
+
+/* ---- one period ------------------------------------------------------------------------ */
+
+static void read_sensors(void)
+{
+    uint16_t counts;
+    int8_t imu = robot_i2c_poll();                  /* the burst started last period */
+    if (imu == ROBOT_I2C_BUSY) robot_i2c_abort();
+    if (imu == ROBOT_I2C_OK) mpu6050_decode(g_imu_raw, &g_imu);
+    safety_check(&g_safety, SAFETY_IMU, imu != ROBOT_I2C_OK);
+    if (mpu6050_start_burst(g_imu_raw) != ROBOT_I2C_OK) robot_i2c_abort();
+
+    if (robot_adc_latest(ROBOT_ADC_RANGE_CH, &counts)) {
+        safety_check(&g_safety, SAFETY_RANGE, sharp_update(&g_range, &k_range, counts));
+    } else {
+        safety_check(&g_safety, SAFETY_RANGE, 1u);  /* no conversion: a stuck ADC */
+    }
+#if ROBOT_OBSTACLE_UM > 0
+    if (robot_adc_latest(ROBOT_ADC_OBSTACLE_CH, &counts)) {
+        uint8_t far = sharp_update(&g_obstacle, &k_range, counts);
+        safety_check(&g_safety, SAFETY_OBSTACLE, !far && g_obstacle.distance_um < (int32_t)ROBOT_OBSTACLE_UM);
+    }
+#endif
+}
+
+static void control(uint32_t k)
+{
+    int32_t r[ROBOT_REF_N];
+    const int32_t steps = steps_now();
+    const int32_t odometry = g_odometry_origin_um + measure_odometry_y(&k_measure, steps);
+    const int32_t ranged = measure_range_y(&k_measure, g_range.distance_um);
+    int32_t y = measure_update(&g_measure, &k_measure, g_range.distance_um, steps, g_imu.accel);
+    uint8_t j;
+    if (k_measure.mode == MEASURE_ODOMETRY) y += g_odometry_origin_um;
+    {
+        const int32_t gap = odometry - ranged;
+        safety_check(&g_safety, SAFETY_LOST_STEPS, gap > (int32_t)ROBOT_LOST_STEPS_UM ||
+                                                   gap < -(int32_t)ROBOT_LOST_STEPS_UM);
+    }
+    reference_eval(k, r);
+    g_in.y[0] = measure_um_to_q(y, ROBOT_Y_FRAC);
+    for (j = 0; j < ROBOT_REF_N; j++) g_in.ref[j] = r[j];
+    IT3_STEP(&g_ctl, &g_in, &g_out);
+    stepper_profile_update(&g_drive, &k_drive, g_out.u[0]);
+    drive(&g_drive);
+
+    robot_status.r_um = q_to_um(r[0], ROBOT_REF_FRAC_0);
+    robot_status.y_um = y;
+    robot_status.u_mN = (int32_t)(((g_out.u[0] >> (ROBOT_U_FRAC - 10)) * 1000L) >> 10);
+    g_extra.odometry_um = odometry;
+    g_extra.range_um = g_range.distance_um;
+    g_extra.accel_x = g_imu.accel[ROBOT_IMU_AXIS];
+    if (IT3_OVERFLOWS(&g_ctl) != g_overflows) {
+        g_overflows = IT3_OVERFLOWS(&g_ctl);
+        safety_raise(&g_safety, ROBOT_FAULT_OVERFLOW);
+    }
+}
+
+/* One period of whatever state the robot is in. */
+static void period(uint32_t k)
+{
+    switch (robot_status.state) {
+    case ROBOT_STATE_RUNNING:
+        read_sensors();
+        control(k);
+        if (safety_must_stop(&g_safety)) {
+#if ROBOT_ON_FAULT == ROBOT_ON_FAULT_DISABLE
+            stop_drivers();
+            robot_status.state = ROBOT_STATE_STOPPED;
+#else
+            robot_status.state = ROBOT_STATE_STOPPING;
+#endif
+        } else if (k + 1u >= (uint32_t)ROBOT_REF_END_PERIODS) {
+            robot_status.state = ROBOT_STATE_STOPPING;   /* the reference ended */
+        }
+        break;
+    case ROBOT_STATE_STOPPING:
+        if (stepper_profile_brake(&g_drive, &k_drive)) {
+            stop_drivers();
+            robot_status.state = safety_must_stop(&g_safety) ? ROBOT_STATE_STOPPED : ROBOT_STATE_DONE;
+        } else {
+            drive(&g_drive);
+        }
+        break;
+    default:                                         /* stopped or done: only telemetry */
+        break;
+    }
+    robot_status.rate = g_drive.rate_q16 / 65536L;
+}
+
+int main(void)
+{
+    hal_sched_t sched;
+    uint32_t k = 0;
+    uint32_t period_cycles;
+    uint8_t cause;
+
+    hal_init();
+    period_cycles = (hal_cpu_hz() / 1000000u) * (uint32_t)ROBOT_TS_US;
+    cause = robot_reset_cause();
+    robot_watchdog_start();
+    robot_stepper_init();
+    robot_i2c_init();
+    robot_adc_start((uint8_t)((1u << ROBOT_ADC_RANGE_CH) | (ROBOT_OBSTACLE_UM > 0 ? 1u << ROBOT_ADC_OBSTACLE_CH : 0u)));
+    safety_init(&g_safety, ROBOT_FAULT_PERIODS);
+    sharp_init(&g_range);
+    sharp_init(&g_obstacle);
+    stepper_profile_init(&g_drive);
+    robot_status.state = ROBOT_STATE_BOOT;
+    if (cause & ROBOT_RESET_WATCHDOG) safety_raise(&g_safety, ROBOT_FAULT_WATCHDOG);
+    self_test();
+    robot_watchdog_kick();
+    IT3_INIT(&g_ctl);
+    g_overflows = IT3_OVERFLOWS(&g_ctl);
+    if (safety_must_stop(&g_safety)) {
+        robot_status.state = ROBOT_STATE_STOPPED;    /* the drivers were never enabled */
+    } else {
+        robot_stepper_enable(1u);
+        robot_status.state = ROBOT_STATE_RUNNING;
+        (void)mpu6050_start_burst(g_imu_raw);
+    }
+    robot_status.faults = g_safety.faults;
+    send_telemetry();
+
+    hal_sched_start(&sched, hal_cycles(), period_cycles);
+    for (;;) {
+        uint32_t t0, work;
+        if (!hal_sched_poll(&sched, hal_cycles())) continue;
+        t0 = hal_cycles();
+        period(k);
+        robot_status.faults = g_safety.faults;
+        if (k % (uint32_t)ROBOT_TELEMETRY_EVERY == 0u) send_telemetry();
+        robot_watchdog_kick();
+        work = hal_cycles() - t0;
+        if (work > robot_status.work_cycles_max) robot_status.work_cycles_max = work;
+        if (sched.missed || work > period_cycles) {      /* this period overran, or one was skipped */
+            sched.missed = 0u;
+            if (robot_status.misses < 0xFFFFu) robot_status.misses++;
+            safety_raise(&g_safety, ROBOT_FAULT_DEADLINE);
+        }
+        k++;
+        robot_status.period = k;                     /* last: a reader sees a whole period */
+    }
+}
