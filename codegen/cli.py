@@ -362,7 +362,7 @@ def cmd_robot_sim(args) -> int:
     from .virtual_robot import parse_fault
     config = _load(args)
     out = Path(args.out)
-    faults = tuple(parse_fault(text) for text in args.fault or ())
+    faults = tuple((f.kind, f.time) for f in map(parse_fault, args.fault or ()))
     options = RobotSimOptions(args.duration, faults, plots=not args.no_plot, progress=not args.quiet)
     s = pipeline.robot_sim(config, out, options, _codegen_options(args))
     ratio = s["rms_e_tail"] / s["rms_r"] if s["rms_e_tail"] is not None and s["rms_r"] else float("nan")

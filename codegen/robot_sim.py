@@ -138,24 +138,22 @@ def float_rms_e_tail(config: Config, duration: float) -> float:
 def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOptions) -> dict:
     """Run the built image (``build_image``: :func:`codegen.pipeline.build` with ``--app patrol-robot`` for
     the ATmega328P, its config the design config at the robot's period) on the virtual robot; writes
-    robot.json, trace.csv, telemetry.csv and the plots into ``out``. Raises RunFailed (with robot.json
+    robot.json, telemetry.csv and the plots into ``out`` (the virtual robot writes trace.csv and uart.bin). Raises RunFailed (with robot.json
     written) when the run failed."""
     from .virtual_robot import run as run_virtual
     out = Path(out)
     duration = options.duration if options.duration is not None else config.duration
-    virtual = run_virtual(config, Path(build_image["elf"]), duration, list(options.faults), out,
-                          progress=options.progress)
+    virtual = run_virtual(config, Path(build_image["elf"]), duration,
+                          [f"{kind}@{at!r}" for kind, at in options.faults], out, progress=options.progress)
     trace = virtual.trace
     summary = {"T": duration, "ts": config.ts, **figures(trace, config.ts, config.robot.microsteps, options.faults)}
     summary["float_rms_e_tail"] = float_rms_e_tail(config, duration)
-    frames, counters = telemetry(virtual.uart_bytes)
+    frames, counters = telemetry(virtual.uart_path.read_bytes())
     summary["telemetry_frames"] = len(frames)
     summary["telemetry_errors"] = counters
     summary["virtual_robot"] = virtual.summary
     summary["image"] = {k: build_image[k] for k in ("target", "flash_bytes", "ram_bytes", "stack_reserve")}
 
-    names = list(trace)
-    _write_csv(out / "trace.csv", names, zip(*(trace[n] for n in names)))
     _write_csv(out / "telemetry.csv", ["seq", *TELEM_FIELDS], ([f["seq"], *(f[n] for n in TELEM_FIELDS)]
                                                                  for f in frames))
     if options.plots:

@@ -36,3 +36,92 @@ def test_safety_latch_and_telem_frame_match_the_protocol(tmp_path):
     frame = proc.stdout.split("FRAME ")[1].strip()
     assert frame == encode(Frame(MsgType.TELEM, 0x1234, pack_telem(VECTOR))).hex()
     assert pack_telem(VECTOR).hex().startswith("0100000002000000030000" "00fcffffff")
+
+
+# ---------------------------------------------------------------- the whole application
+
+from codegen import pipeline                       # noqa: E402
+from codegen.firmware import TARGETS               # noqa: E402
+from codegen.robot import design_config            # noqa: E402
+from codegen.robot_sim import FAULT_BITS, FAULT_OF_KIND, RobotSimOptions, robot_sim   # noqa: E402
+
+NOMINAL_T = 3.0          # simulated seconds of CI's nominal run (the closing note's run is 10 s)
+FAULT_AT = 1.0           # when the fault classes are injected
+FAULT_T = 2.0            # and how long those runs last
+
+
+@pytest.fixture(scope="module")
+def config():
+    return pipeline.load(EXAMPLE, [])
+
+
+@pytest.fixture(scope="module")
+def avr_image(config, tmp_path_factory):
+    return pipeline.build(config, tmp_path_factory.mktemp("robot-avr"), "atmega328p", app="patrol-robot")
+
+
+def _stop_bound(config) -> float:
+    """The longest a fault may take to stop the robot: its detection (fault_periods, two periods of
+    sensor latency) and braking from the top rate within the acceleration limit, plus a period."""
+    robot = design_config(config).robot
+    top_speed = robot.max_step_rate * 3.141592653589793 * robot.wheel_diameter / (robot.steps_per_rev
+                                                                                 * robot.microsteps)
+    return (robot.fault_periods + 3) * robot.ts + top_speed / robot.max_acceleration
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["atmega328p", "stm32f1"])
+def test_build_app_fits_both_boards(config, target, tmp_path, avr_image):
+    image = avr_image if target == "atmega328p" else pipeline.build(config, tmp_path, target, app="patrol-robot")
+    spec = TARGETS[target]
+    assert image["app"] == "patrol-robot" and image["ts"] == design_config(config).robot.ts
+    assert image["flash_bytes"] <= spec.flash_bytes
+    assert image["ram_bytes"] + image["stack_reserve"] <= spec.ram_bytes
+    assert image["reference"]["kind"] == "spline"
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+def test_nominal_run_tracks_without_deadline_misses(config, avr_image, tmp_path):
+    s = robot_sim(design_config(config), tmp_path, avr_image, RobotSimOptions(duration=NOMINAL_T, plots=False,
+                                                                              progress=False))
+    assert s["deadline_misses"] == 0
+    assert s["step_cycles_max"] < 32000                      # a 2 ms period at 16 MHz
+    assert s["faults"] == [] and s["stopped_at"] is None
+    assert s["lost_steps"] == 0
+    assert s["rms_e_tail"] <= 0.05 * s["rms_r"]
+    assert s["rms_e_tail"] <= 2.0 * s["float_rms_e_tail"]
+    assert s["telemetry_frames"] >= int(NOMINAL_T * design_config(config).robot.telemetry_rate) - 1
+    trace = json.loads((tmp_path / "robot.json").read_text())
+    assert trace["steps"] == s["steps"] and (tmp_path / "trace.csv").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.emulator
+@pytest.mark.parametrize("kind,at", [("imu", 0.0), ("imu", FAULT_AT), ("range", FAULT_AT), ("steps", FAULT_AT),
+                                     ("obstacle", FAULT_AT), ("watchdog", FAULT_AT)])
+def test_every_fault_class_ends_in_a_stop(config, avr_image, tmp_path, kind, at):
+    s = robot_sim(design_config(config), tmp_path, avr_image,
+                  RobotSimOptions(duration=FAULT_T, faults=((kind, at),), plots=False, progress=False))
+    entry, = s["injected"]
+    assert FAULT_OF_KIND[kind] in s["faults"]
+    assert entry["stopped_at"] is not None and entry["stop_took"] <= _stop_bound(config)
+    assert s["deadline_misses"] == 0
+    if at == 0.0:
+        assert "selftest" in s["faults"]
+    assert FAULT_BITS[FAULT_OF_KIND[kind]] & max(int(v) for v in _faults_column(tmp_path))
+
+
+def _faults_column(out):
+    import csv
+    with open(out / "trace.csv") as f:
+        return [row["faults"] for row in csv.DictReader(f)]
+
+
+def test_robot_sim_refuses_a_bad_fault_and_a_config_without_robot(tmp_path, write_config):
+    proc = run_cli("robot-sim", str(EXAMPLE), "--fault", "gremlin@1", "--out", str(tmp_path / "a"))
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "gremlin" in proc.stderr
+    proc = run_cli("robot-sim", str(write_config()), "--out", str(tmp_path / "b"))
+    assert proc.returncode == 2 and "no [robot] section" in proc.stderr
+    proc = run_cli("build", str(EXAMPLE), "--target", "host", "--app", "patrol-robot", "--out", str(tmp_path / "c"))
+    assert proc.returncode == 2 and "atmega328p or stm32f1" in proc.stderr
