@@ -15,16 +15,18 @@ typedef struct {
     const int32_t *cal_um;    /* the distance of each point, micrometres, increasing (ROM) */
     uint8_t cal_n;            /* points, >= 2 */
     int32_t min_um, max_um;   /* the valid window; outside it the reading is out of range */
-    uint8_t median;           /* samples in the median, odd, 1..SHARP_MEDIAN_MAX */
-    uint8_t adc_bits;         /* ROBOT_ADC_BITS */
+    uint8_t median;           /* samples in the median, odd, 1..SHARP_MEDIAN_MAX (fixed after init) */
+    uint8_t adc_bits;         /* ROBOT_ADC_BITS, 1..16 */
     uint16_t vref_mv;         /* ROBOT_ADC_VREF_MV */
 } sharp_cfg_t;
 
 typedef struct {
-    uint16_t window[SHARP_MEDIAN_MAX];   /* the last samples, millivolts */
-    uint8_t count, next;
+    uint16_t window[SHARP_MEDIAN_MAX];   /* the last samples, millivolts, in arrival order (a ring) */
+    uint16_t sorted[SHARP_MEDIAN_MAX];   /* the same samples in increasing order */
+    uint8_t count, next;      /* samples held (up to cfg->median), the ring's next slot */
     int32_t distance_um;      /* the filtered distance (clamped to the window when out of range) */
-    uint8_t out_of_range;     /* the filtered reading is outside [min_um, max_um] */
+    uint8_t out_of_range;     /* the filtered reading is beyond the calibrated span or outside
+                               * [min_um, max_um] (1 after init: no reading yet) */
 } sharp_t;
 
 void sharp_init(sharp_t *s);

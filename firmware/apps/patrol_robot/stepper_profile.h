@@ -11,11 +11,12 @@
 
 typedef struct {
     uint32_t accel_per_u;     /* microsteps/s^2 per unit of u, Q16 (u in its Q format u_frac) */
-    int8_t u_frac;            /* fractional bits of u */
-    uint32_t max_rate;        /* microsteps/s */
-    uint32_t max_accel;       /* microsteps/s^2 (also the controlled stop's deceleration) */
-    uint32_t ts_us;           /* the control period */
-    uint32_t tick_hz;         /* the step timer's tick (ROBOT_STEP_TICK_HZ) */
+    int8_t u_frac;            /* fractional bits of u, 0..55 */
+    uint32_t max_rate;        /* microsteps/s, <= 32767 (rate_q16 is Q16.16) */
+    uint32_t max_accel;       /* microsteps/s^2 (also the controlled stop's deceleration), < 2^23
+                               * with max_accel * ts < 2^14 microsteps/s */
+    uint32_t ts_us;           /* the control period, <= 100000 */
+    uint32_t tick_hz;         /* the step timer's tick (ROBOT_STEP_TICK_HZ), <= 16 MHz */
 } stepper_profile_cfg_t;
 
 typedef struct {
