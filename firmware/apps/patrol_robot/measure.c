@@ -26,14 +26,8 @@
  * ~1,450 cycles fused (two 32x32 -> 64 products), ~470 odometry, ~150 range; measure_um_to_q ~590.
  */
 #include "measure.h"
+#include "robot_fixed.h"
 
-/* Keeps a 16-bit half of a 32-bit value in a 16-bit register: avr-gcc 5 otherwise widens it
- * back and multiplies with its 32x32 routine, 4 times slower (P_HALF, docs/fixed-point.md). */
-#if defined(__AVR__)
-#define MEASURE_HALF(v) __asm__("" : "+r"(v))
-#else
-#define MEASURE_HALF(v) ((void)0)
-#endif
 
 #define UM_TO_M_Q50 1125899907      /* round(2^50 / 10^6): metres per micrometre, Q50 */
 
@@ -53,13 +47,6 @@ static int32_t sat32(int64_t x)
     return x > INT32_MAX ? INT32_MAX : x < -INT32_MAX ? -INT32_MAX : (int32_t)x;
 }
 
-/* The period in seconds, Q32: ts_us * 2^32 / 10^6 = ts_us * 4294.967 taken as ts_us * 4295, 7.6 ppm
- * long (less than the clock crystal's own tolerance), for ts_us < 500000. */
-static int32_t ts_seconds_q32(uint32_t ts_us)
-{
-    return (int32_t)(ts_us * 4295u);
-}
-
 /* round(a * b / 2^shift), half up */
 static int64_t mul_round(int32_t a, int32_t b, uint8_t shift)
 {
@@ -74,8 +61,8 @@ static int32_t scale_q16(int32_t x, uint16_t k)
     uint16_t hi = (uint16_t)((uint32_t)x >> 16), lo = (uint16_t)((uint32_t)x & 0xFFFFu);
     uint32_t r;
 
-    MEASURE_HALF(hi);
-    MEASURE_HALF(lo);
+    ROBOT_HALF(hi);
+    ROBOT_HALF(lo);
     r = (uint32_t)hi * k + (((uint32_t)lo * k + 0x8000u) >> 16);
     return (int32_t)(x < 0 ? r - ((uint32_t)k << 16) : r);
 }
@@ -115,7 +102,7 @@ static int32_t accel_um(int32_t d, int32_t q8)
 
 static int32_t fused_y(measure_t *m, const measure_cfg_t *cfg, int32_t y_range, const int16_t accel[3])
 {
-    const int32_t ts_q32 = ts_seconds_q32(cfg->ts_us);
+    const int32_t ts_q32 = robot_ts_seconds_q32(cfg->ts_us);
     const uint8_t axis = cfg->imu_axis < 3u ? cfg->imu_axis : 0u;
     const int32_t y_um = clamp32(y_range, Y_MAX_UM);
     const int32_t y_q8 = y_um * 256;

@@ -21,16 +21,10 @@
  * up to date (not sorted again), the segment found by bisection, its division a 16-step one.
  */
 #include "sharp.h"
+#include "robot_fixed.h"
 
 #include "robot_rom.h"
 
-/* Keeps a 16-bit half of a 32-bit value in a 16-bit register: avr-gcc 5 otherwise widens it
- * back and multiplies with its 32x32 routine, 4 times slower (P_HALF, docs/fixed-point.md). */
-#if defined(__AVR__)
-#define SHARP_HALF(v) __asm__("" : "+r"(v))
-#else
-#define SHARP_HALF(v) ((void)0)
-#endif
 
 void sharp_init(sharp_t *s)
 {
@@ -70,8 +64,8 @@ static uint32_t scale_q16(uint32_t span, uint16_t frac)
 {
     uint16_t hi = (uint16_t)(span >> 16), lo = (uint16_t)(span & 0xFFFFu);
 
-    SHARP_HALF(hi);
-    SHARP_HALF(lo);
+    ROBOT_HALF(hi);
+    ROBOT_HALF(lo);
     return (uint32_t)hi * frac + (((uint32_t)lo * frac + 0x8000u) >> 16);
 }
 

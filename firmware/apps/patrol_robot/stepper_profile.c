@@ -22,15 +22,9 @@
  * ~1,150 cycles (two 32x32 -> 64 products), brake ~470, interval ~710 (one 32-bit division).
  */
 #include "stepper_profile.h"
+#include "robot_fixed.h"
 
 #define RATE_ONE_Q16 65536          /* 1 microstep/s in Q16.16 */
-
-/* The period in seconds, Q32: ts_us * 2^32 / 10^6 = ts_us * 4294.967 taken as ts_us * 4295, 7.6 ppm
- * long (less than the clock crystal's own tolerance), for ts_us < 500000. */
-static int32_t ts_seconds_q32(uint32_t ts_us)
-{
-    return (int32_t)(ts_us * 4295u);
-}
 
 /* round(a * b / 2^24), half up */
 static int64_t mul_shift24(int32_t a, int32_t b)
@@ -60,7 +54,7 @@ void stepper_profile_update(stepper_profile_t *p, const stepper_profile_cfg_t *c
     uint8_t saturated = saturated_accel;
 
     /* |delta| < 2^30 and |rate| <= max: the comparisons below cannot overflow */
-    delta_q16 = (int32_t)mul_shift24(accel_q8, ts_seconds_q32(cfg->ts_us));
+    delta_q16 = (int32_t)mul_shift24(accel_q8, robot_ts_seconds_q32(cfg->ts_us));
     if (delta_q16 > 0 && rate_q16 > rate_max_q16 - delta_q16) {
         rate_q16 = rate_max_q16;
         saturated = 1;
@@ -78,7 +72,7 @@ void stepper_profile_update(stepper_profile_t *p, const stepper_profile_cfg_t *c
 uint8_t stepper_profile_brake(stepper_profile_t *p, const stepper_profile_cfg_t *cfg)
 {
     /* the most the rate may change in one period: max_accel * ts, Q16 */
-    const int32_t step_q16 = (int32_t)mul_shift24((int32_t)(cfg->max_accel << 8), ts_seconds_q32(cfg->ts_us));
+    const int32_t step_q16 = (int32_t)mul_shift24((int32_t)(cfg->max_accel << 8), robot_ts_seconds_q32(cfg->ts_us));
 
     if (p->rate_q16 == 0) {
         p->accel = 0;
