@@ -1,7 +1,8 @@
 /*
  * STM32F1 (Cortex-M3) start-up: vector table and reset handler, no vendor SDK.
  * Common to the STM32F100 (QEMU stm32vldiscovery) and the STM32F103 (robot
- * board): only the core vectors, SysTick and USART1 (IRQ 37 on both) are used.
+ * board): only the core vectors, SysTick, USART1 (IRQ 37 on both), and for the
+ * patrol robot's board layer ADC1_2 (IRQ 18) and TIM2 (IRQ 28) are used.
  * Every other exception, and any fault, resets the MCU (SYSRESETREQ).
  */
 #include <stdint.h>
@@ -13,6 +14,8 @@ void Reset_Handler(void);
 void Fault_Handler(void);
 void SysTick_Handler(void);
 void USART1_IRQHandler(void);
+void ADC1_2_IRQHandler(void);
+void TIM2_IRQHandler(void);
 
 #define SCB_AIRCR (*(volatile uint32_t *)0xE000ED0Cu)
 
@@ -26,6 +29,8 @@ void Fault_Handler(void)
 /* Weak, so that a board file may leave them out. */
 void SysTick_Handler(void) __attribute__((weak, alias("Fault_Handler")));
 void USART1_IRQHandler(void) __attribute__((weak, alias("Fault_Handler")));
+void ADC1_2_IRQHandler(void) __attribute__((weak, alias("Fault_Handler")));
+void TIM2_IRQHandler(void) __attribute__((weak, alias("Fault_Handler")));
 
 #define N_IRQ 68                              /* F103 high density has 60; F100 up to 61 */
 #define F Fault_Handler
@@ -56,7 +61,11 @@ const vector_table_t it3_vector_table = {
         SysTick_Handler, /* 15 SysTick */
     },
     {
-        F8, F8, F8, F8, F, F, F, F, F,          /* IRQ 0..36 */
+        F8, F8, F, F,                           /* IRQ 0..17 */
+        ADC1_2_IRQHandler,                      /* IRQ 18 */
+        F8, F,                                  /* IRQ 19..27 */
+        TIM2_IRQHandler,                        /* IRQ 28 */
+        F8,                                     /* IRQ 29..36 */
         USART1_IRQHandler,                      /* IRQ 37 */
         F8, F8, F8, F, F, F, F, F, F,           /* IRQ 38..67 */
     },

@@ -1,0 +1,964 @@
+/*
+ * Unit tests of firmware/apps/patrol_robot/boards/stm32f1/robot_board_stm32f1.c (built unchanged
+ * with -DROBOT_REG_MODEL) against the register model of regmodel.h.
+ *
+ *   board_test CASE     runs one case (a fresh process: the board's static state starts clean),
+ *                       prints "PASS CASE" or one "FAIL CASE: line N: ..." per failed check; exit 0 / 1
+ *   board_test --list   the case names
+ *
+ * Every case also fails on any error the model counted (an unexpected register, a clock off, an
+ * I2C sequence out of order...).  tests/test_robot_stm32_board.py runs them all.
+ */
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "robot_hal.h"
+#include "regmodel.h"
+
+#define HCLK        72000000u
+#define LEFT        0u
+#define RIGHT       1u
+#define PIN_EN      5u
+#define PIN_SCL     6u
+#define PIN_SDA     7u
+#define PIN_STEP(c) (12u + (c))
+#define PIN_DIR(c)  (14u + (c))
+#define MAX_RISES   4096u
+#define NONE        UINT64_MAX
+#define CSR_PIN     (1u << 26)
+#define CSR_POR     (1u << 27)
+#define CSR_SFT     (1u << 28)
+#define CSR_IWDG    (1u << 29)
+#define CSR_WWDG    (1u << 30)
+#define CSR_LPWR    (1u << 31)
+
+static const char *s_case;
+static unsigned s_failures;
+
+static void check(int ok, int line, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+static void check(int ok, int line, const char *fmt, ...)
+{
+    va_list ap;
+    if (ok) return;
+    s_failures++;
+    printf("FAIL %s: line %d: ", s_case, line);
+    va_start(ap, fmt);
+    vprintf(fmt, ap);
+    va_end(ap);
+    printf("\n");
+}
+
+#define CHECK(ok, ...) check((ok) != 0, __LINE__, __VA_ARGS__)
+
+/* ---- time and pins ------------------------------------------------------------------------------- */
+
+static uint64_t us(uint64_t n) { return regmodel_us_to_cycles(n); }
+
+static uint64_t now(void)
+{
+    regmodel_sync();
+    return regmodel.now;
+}
+
+static long to_us(uint64_t cycles) { return (long)(cycles / (regmodel.hclk / 1000000u)); }
+
+/*
+ * Step timing tolerances.  A pulse rises at its compare plus the ISR's latency; the latency varies
+ * by the model's access granularity and by another ISR (the other channel's pulse, an ADC EOC)
+ * running first: SPACING_JITTER.  The first pulse after a command also includes the command's own
+ * accesses after it read the counter: FIRST_LATENCY.
+ */
+#define SPACING_JITTER  us(2)      /* the ADC ISR ahead: ~1.6 us in the model */
+#define FIRST_LATENCY   (60u * REGMODEL_ACCESS_CYCLES + 24u)
+#define PULSE_MIN       us(2)
+#define PULSE_MAX       us(5)
+
+static unsigned edges(unsigned pin, uint8_t level, uint64_t t0, uint64_t t1, uint64_t *out, unsigned max)
+{
+    unsigned i, n = 0u;
+    for (i = 0u; i < regmodel.gpio.n_edges; i++) {
+        const regmodel_edge_t *e = &regmodel.gpio.edges[i];
+        if (e->pin != pin || e->level != level || e->t < t0 || e->t >= t1) continue;
+        if (n < max && out) out[n] = e->t;
+        n++;
+    }
+    return n;
+}
+
+/* The pin's level right after time t. */
+static int level_at(unsigned pin, uint64_t t)
+{
+    unsigned i;
+    int level = -1;
+    for (i = 0u; i < regmodel.gpio.n_edges; i++) {
+        const regmodel_edge_t *e = &regmodel.gpio.edges[i];
+        if (e->pin != pin) continue;
+        if (e->t <= t) {
+            level = e->level;
+        } else {
+            if (level < 0) level = !e->level;
+            break;
+        }
+    }
+    return level < 0 ? regmodel.gpio.level[pin] : level;
+}
+
+static uint64_t edge_after(unsigned pin, uint64_t t)
+{
+    unsigned i;
+    for (i = 0u; i < regmodel.gpio.n_edges; i++)
+        if (regmodel.gpio.edges[i].pin == pin && regmodel.gpio.edges[i].t > t) return regmodel.gpio.edges[i].t;
+    return NONE;
+}
+
+static uint64_t edge_before(unsigned pin, uint64_t t)
+{
+    unsigned i;
+    uint64_t last = 0u;
+    for (i = 0u; i < regmodel.gpio.n_edges; i++)
+        if (regmodel.gpio.edges[i].pin == pin && regmodel.gpio.edges[i].t < t) last = regmodel.gpio.edges[i].t;
+    return last;
+}
+
+static uint64_t dist(uint64_t a, uint64_t b) { return a > b ? a - b : b - a; }
+
+/*
+ * The pulses of channel ch in t[0..n): STEP high PULSE_MIN..PULSE_MAX, DIR at dir_level and
+ * unchanged from 2 us before to 2 us after each rise (the drivers' setup and hold times).
+ */
+static void check_pulses(unsigned ch, const uint64_t *t, unsigned n, int dir_level)
+{
+    unsigned i;
+    for (i = 0u; i < n; i++) {
+        uint64_t fall = edge_after(PIN_STEP(ch), t[i]);
+        CHECK(fall != NONE && fall - t[i] >= PULSE_MIN && fall - t[i] <= PULSE_MAX,
+              "channel %u pulse %u: high %ld us", ch, i, fall == NONE ? -1L : to_us(fall - t[i]));
+        CHECK(level_at(PIN_DIR(ch), t[i]) == dir_level, "channel %u pulse %u: DIR %d, want %d",
+              ch, i, level_at(PIN_DIR(ch), t[i]), dir_level);
+        CHECK(t[i] - edge_before(PIN_DIR(ch), t[i]) > us(2) && edge_after(PIN_DIR(ch), t[i]) > t[i] + us(2),
+              "channel %u pulse %u: DIR changed within 2 us of the STEP rise", ch, i);
+    }
+}
+
+/* Pulse i+1 comes interval_us after pulse i, for all of t[from..n). */
+static void check_spacing(unsigned ch, const uint64_t *t, unsigned from, unsigned n, uint32_t interval_us)
+{
+    unsigned i;
+    for (i = from + 1u; i < n; i++)
+        CHECK(dist(t[i] - t[i - 1u], us(interval_us)) <= SPACING_JITTER,
+              "channel %u: pulses %u..%u %ld us apart, want %u", ch, i - 1u, i, to_us(t[i] - t[i - 1u]),
+              (unsigned)interval_us);
+}
+
+/* The first pulse interval_us after the command issued at t_cmd: at the tick the command read plus
+ * the interval (so up to one tick early) and the latency. */
+static void check_first(unsigned ch, uint64_t first, uint64_t t_cmd, uint32_t interval_us)
+{
+    CHECK(first + us(1) >= t_cmd + us(interval_us) && first <= t_cmd + us(interval_us) + FIRST_LATENCY,
+          "channel %u: first pulse %ld us after the command, want %u", ch, to_us(first - t_cmd), (unsigned)interval_us);
+}
+
+static void reset72(void)
+{
+    regmodel_reset(HCLK, REGMODEL_CFGR_72MHZ, CSR_POR | CSR_PIN);
+}
+
+/* ---- steppers ---------------------------------------------------------------------------------------- */
+
+static void case_step_init(void)
+{
+    unsigned pin;
+    uint32_t cnt0;
+    reset72();
+    robot_stepper_init();
+    regmodel_sync();
+    for (pin = 12u; pin <= 15u; pin++) {
+        uint32_t mode = regmodel_pin_mode(1, pin);
+        CHECK((mode & 3u) != 0u && (mode >> 2) == 0u, "PB%u mode 0x%X: not a push-pull output", pin, (unsigned)mode);
+        CHECK(regmodel.gpio.level[pin] == 0u, "PB%u high after init", pin);
+    }
+    CHECK((regmodel_pin_mode(1, PIN_EN) & 3u) != 0u && (regmodel_pin_mode(1, PIN_EN) >> 2) == 0u,
+          "EN (PB5) not a push-pull output");
+    CHECK(regmodel.gpio.level[PIN_EN] == 1u, "EN low after init: drivers enabled");
+    CHECK(edges(PIN_EN, 0u, 0u, NONE, NULL, 0u) == 0u, "EN went low during init");
+    CHECK(regmodel.nvic_iser0 & (1u << 28), "TIM2 interrupt not enabled in the NVIC");
+    CHECK(regmodel.tim2.ccer == 0u, "TIM2 CCER 0x%X: outputs enabled (PA0/PA1 are the ADC's)",
+          (unsigned)regmodel.tim2.ccer);
+    cnt0 = regmodel.tim2.cnt;
+    regmodel_run_us(1000u);
+    CHECK(dist((regmodel.tim2.cnt - cnt0) & 0xFFFFu, ROBOT_STEP_TICK_HZ / 1000u) <= 1u,
+          "TIM2 counted %u in 1 ms, want %u", (unsigned)((regmodel.tim2.cnt - cnt0) & 0xFFFFu),
+          (unsigned)(ROBOT_STEP_TICK_HZ / 1000u));
+    regmodel_run_us(10000u);
+    CHECK(edges(PIN_STEP(LEFT), 1u, 0u, NONE, NULL, 0u) + edges(PIN_STEP(RIGHT), 1u, 0u, NONE, NULL, 0u) == 0u,
+          "pulses without a command");
+    CHECK(regmodel.tim2.isr_calls == 0u, "%u TIM2 interrupts without a command", regmodel.tim2.isr_calls);
+    CHECK(robot_stepper_position(LEFT) == 0 && robot_stepper_position(RIGHT) == 0, "positions not 0");
+}
+
+static void case_step_en_polarity(void)
+{
+    reset72();
+    robot_stepper_init();
+    robot_stepper_enable(1u);
+    regmodel_sync();
+    CHECK(regmodel.gpio.level[PIN_EN] == 0u, "enable(1): EN high, want low (active low)");
+    robot_stepper_enable(0u);
+    regmodel_sync();
+    CHECK(regmodel.gpio.level[PIN_EN] == 1u, "enable(0): EN low, want high");
+    robot_stepper_enable(1u);
+    regmodel_sync();
+    CHECK(regmodel.gpio.level[PIN_EN] == 0u, "enable(1) again: EN high");
+    CHECK(edges(PIN_EN, 0u, 0u, NONE, NULL, 0u) == 2u, "EN fell %u times, want 2 (the two enables)",
+          edges(PIN_EN, 0u, 0u, NONE, NULL, 0u));
+}
+
+/* Both channels at their own intervals, forwards or backwards. */
+static void run_both(uint8_t reverse)
+{
+    static uint64_t tl[MAX_RISES], tr[MAX_RISES];
+    uint64_t t0l, t0r, t1;
+    unsigned nl, nr;
+    int32_t sign = reverse ? -1 : 1;
+    reset72();
+    robot_stepper_init();
+    robot_stepper_enable(1u);
+    t0l = now();
+    robot_stepper_command(LEFT, 500u, reverse);
+    t0r = now();
+    robot_stepper_command(RIGHT, 700u, reverse);
+    regmodel_run_us(30200u);
+    t1 = now();
+    nl = edges(PIN_STEP(LEFT), 1u, t0l, t1, tl, MAX_RISES);
+    nr = edges(PIN_STEP(RIGHT), 1u, t0r, t1, tr, MAX_RISES);
+    CHECK(nl == 60u, "left: %u pulses in 30.2 ms at 500 us, want 60", nl);
+    CHECK(nr == 43u, "right: %u pulses in 30.2 ms at 700 us, want 43", nr);
+    if (nl == 0u || nr == 0u) return;
+    check_first(LEFT, tl[0], t0l, 500u);
+    check_first(RIGHT, tr[0], t0r, 700u);
+    check_spacing(LEFT, tl, 0u, nl, 500u);
+    check_spacing(RIGHT, tr, 0u, nr, 700u);
+    /* DIR high = forward on the left; the right motor is mirrored: low = forward */
+    check_pulses(LEFT, tl, nl, reverse ? 0 : 1);
+    check_pulses(RIGHT, tr, nr, reverse ? 1 : 0);
+    CHECK(robot_stepper_position(LEFT) == sign * (int32_t)nl, "left position %ld, want %ld",
+          (long)robot_stepper_position(LEFT), (long)(sign * (int32_t)nl));
+    CHECK(robot_stepper_position(RIGHT) == sign * (int32_t)nr, "right position %ld, want %ld",
+          (long)robot_stepper_position(RIGHT), (long)(sign * (int32_t)nr));
+}
+
+static void case_step_forward(void) { run_both(0u); }
+static void case_step_reverse(void) { run_both(1u); }
+
+/* Intervals beyond 16 bits (and at the edge) on the left, one more on the right meanwhile. */
+static void case_step_long_intervals(void)
+{
+    static const uint32_t intervals[] = {65535u, 65536u, 65537u, 100000u, 150000u};
+    static uint64_t t[MAX_RISES];
+    uint64_t t0r, ta, tb;
+    unsigned i, n, total = 0u;
+    reset72();
+    robot_stepper_init();
+    t0r = now();
+    robot_stepper_command(RIGHT, 131073u, 0u);
+    for (i = 0u; i < sizeof intervals / sizeof intervals[0]; i++) {
+        ta = now();
+        robot_stepper_command(LEFT, intervals[i], 0u);
+        regmodel_run_us(3u * intervals[i] + intervals[i] / 2u);
+        tb = now();
+        n = edges(PIN_STEP(LEFT), 1u, ta, tb, t, MAX_RISES);
+        CHECK(n == 3u, "interval %u: %u pulses in 3.5 intervals, want 3", (unsigned)intervals[i], n);
+        if (n == 0u) continue;
+        total += n;
+        check_first(LEFT, t[0], ta, intervals[i]);
+        check_spacing(LEFT, t, 0u, n, intervals[i]);
+        robot_stepper_command(LEFT, 0u, 0u);
+        regmodel_run_us(1000u);
+    }
+    CHECK(robot_stepper_position(LEFT) == (int32_t)total, "left position %ld, want %u",
+          (long)robot_stepper_position(LEFT), total);
+    n = edges(PIN_STEP(RIGHT), 1u, t0r, now(), t, MAX_RISES);
+    CHECK(n == (unsigned)((now() - t0r) / us(131073u)), "right: %u pulses at 131073 us in %ld us", n,
+          to_us(now() - t0r));
+    if (n > 0u) {
+        check_first(RIGHT, t[0], t0r, 131073u);
+        check_spacing(RIGHT, t, 0u, n, 131073u);
+    }
+}
+
+static void case_step_min_clamp(void)
+{
+    static uint64_t t[MAX_RISES];
+    uint64_t t0;
+    unsigned n;
+    reset72();
+    robot_stepper_init();
+    t0 = now();
+    robot_stepper_command(LEFT, 10u, 0u);
+    robot_stepper_command(RIGHT, 1u, 1u);
+    regmodel_run_us(5050u);
+    n = edges(PIN_STEP(LEFT), 1u, t0, now(), t, MAX_RISES);
+    CHECK(n == 5000u / ROBOT_STEP_MIN_TICKS, "left: %u pulses in 5 ms, want %u", n, 5000u / ROBOT_STEP_MIN_TICKS);
+    check_spacing(LEFT, t, 0u, n, ROBOT_STEP_MIN_TICKS);
+    check_pulses(LEFT, t, n, 1);
+    n = edges(PIN_STEP(RIGHT), 1u, t0, now(), t, MAX_RISES);
+    CHECK(n == 5000u / ROBOT_STEP_MIN_TICKS, "right: %u pulses in 5 ms, want %u", n, 5000u / ROBOT_STEP_MIN_TICKS);
+    check_spacing(RIGHT, t, 0u, n, ROBOT_STEP_MIN_TICKS);
+    check_pulses(RIGHT, t, n, 1);
+    CHECK(robot_stepper_position(RIGHT) == -(int32_t)n, "right position %ld, want -%u",
+          (long)robot_stepper_position(RIGHT), n);
+}
+
+/* A running channel: the armed pulse keeps its time, the new interval and direction count from it. */
+static void case_step_change_at_boundary(void)
+{
+    static uint64_t t[MAX_RISES];
+    uint64_t t0, t1, fall;
+    unsigned n;
+    reset72();
+    robot_stepper_init();
+    t0 = now();
+    robot_stepper_command(LEFT, 1000u, 0u);
+    regmodel_run_us(3400u);                  /* pulses at 1000, 2000, 3000; now between pulses */
+    robot_stepper_command(LEFT, 300u, 0u);
+    regmodel_run_us(1400u);                  /* 4000 (armed before), 4300, 4600 */
+    robot_stepper_command(LEFT, 300u, 1u);   /* at 4800: 4900 still forwards, then backwards */
+    regmodel_run_us(900u);                   /* 4900, 5200, 5500 */
+    t1 = now();
+    n = edges(PIN_STEP(LEFT), 1u, t0, t1, t, MAX_RISES);
+    CHECK(n == 9u, "%u pulses, want 9", n);
+    if (n != 9u) return;
+    check_spacing(LEFT, t, 0u, 4u, 1000u);   /* the pulse armed before the change kept its time */
+    check_spacing(LEFT, t, 3u, 9u, 300u);
+    check_pulses(LEFT, t, 7u, 1);            /* up to 4900: forwards */
+    check_pulses(LEFT, t + 7, 2u, 0);
+    fall = edge_after(PIN_STEP(LEFT), t[6]);
+    CHECK(edges(PIN_DIR(LEFT), 0u, t0, t1, NULL, 0u) == 1u && edge_after(PIN_DIR(LEFT), t[6]) >= fall
+              && edge_after(PIN_DIR(LEFT), t[6]) < t[7],
+          "DIR did not change once, between the end of the 4900 pulse and the next");
+    CHECK(robot_stepper_position(LEFT) == 7 - 2, "position %ld, want 5", (long)robot_stepper_position(LEFT));
+}
+
+/* The same during a wait beyond 16 bits: the armed pulse (two compares away) keeps its time. */
+static void case_step_long_change(void)
+{
+    static uint64_t t[MAX_RISES];
+    uint64_t t0;
+    unsigned n;
+    reset72();
+    robot_stepper_init();
+    t0 = now();
+    robot_stepper_command(LEFT, 100000u, 0u);
+    regmodel_run_us(150000u);                /* pulse at 100 ms; the next one armed for 200 ms */
+    robot_stepper_command(LEFT, 2000u, 1u);
+    regmodel_run_us(55000u);                 /* 200 ms forwards, then 202, 204 ... backwards */
+    n = edges(PIN_STEP(LEFT), 1u, t0, now(), t, MAX_RISES);
+    CHECK(n == 2u + 2u, "%u pulses, want 4", n);
+    if (n != 4u) return;
+    check_spacing(LEFT, t, 0u, 2u, 100000u);
+    check_spacing(LEFT, t, 1u, 4u, 2000u);
+    check_pulses(LEFT, t, 2u, 1);
+    check_pulses(LEFT, t + 2, 2u, 0);
+    CHECK(robot_stepper_position(LEFT) == 0, "position %ld, want 2 - 2", (long)robot_stepper_position(LEFT));
+}
+
+/* Stop at once (the armed pulse dropped), then a restart one interval after its command. */
+static void case_step_stop(void)
+{
+    static uint64_t t[MAX_RISES], tr[MAX_RISES];
+    uint64_t t0, t0r, ts, trs, t1;
+    unsigned n, nr;
+    reset72();
+    robot_stepper_init();
+    t0r = now();
+    robot_stepper_command(RIGHT, 300u, 0u);
+    t0 = now();
+    robot_stepper_command(LEFT, 400u, 0u);
+    regmodel_run_us(2100u);                  /* 400 .. 2000: 5 pulses */
+    ts = now();
+    robot_stepper_command(LEFT, 0u, 0u);
+    CHECK(robot_stepper_position(LEFT) == 5, "position %ld at the stop, want 5", (long)robot_stepper_position(LEFT));
+    regmodel_run_us(10000u);
+    CHECK(edges(PIN_STEP(LEFT), 1u, ts, now(), NULL, 0u) == 0u, "pulses after the stop");
+    CHECK(robot_stepper_position(LEFT) == 5, "position %ld after the stop, want 5", (long)robot_stepper_position(LEFT));
+    CHECK(regmodel.gpio.level[PIN_STEP(LEFT)] == 0u, "STEP left high after the stop");
+    trs = now();
+    robot_stepper_command(LEFT, 700u, 1u);
+    regmodel_run_us(3600u);                  /* 700 .. 3500: 5 pulses backwards */
+    t1 = now();
+    n = edges(PIN_STEP(LEFT), 1u, trs, t1, t, MAX_RISES);
+    CHECK(n == 5u, "%u pulses after the restart, want 5", n);
+    if (n > 0u) check_first(LEFT, t[0], trs, 700u);
+    check_spacing(LEFT, t, 0u, n, 700u);
+    check_pulses(LEFT, t, n, 0);
+    CHECK(robot_stepper_position(LEFT) == 5 - (int32_t)n, "position %ld, want %ld",
+          (long)robot_stepper_position(LEFT), (long)(5 - (int32_t)n));
+    nr = edges(PIN_STEP(RIGHT), 1u, t0r, t1, tr, MAX_RISES);   /* the other channel never noticed */
+    CHECK(nr == (unsigned)((t1 - t0r) / us(300u)), "right: %u pulses in %ld us at 300", nr, to_us(t1 - t0r));
+    check_spacing(RIGHT, tr, 0u, nr, 300u);
+    (void)t0;
+}
+
+/* On the HSI fallback (8 MHz, APB1 /1: no timer clock doubling) the tick is still 1 us. */
+static void case_step_hsi_clock(void)
+{
+    static uint64_t t[MAX_RISES];
+    uint64_t t0;
+    unsigned n;
+    regmodel_reset(8000000u, REGMODEL_CFGR_HSI, CSR_POR | CSR_PIN);
+    robot_stepper_init();
+    t0 = now();
+    robot_stepper_command(LEFT, 1000u, 0u);
+    regmodel_run_us(10500u);
+    n = edges(PIN_STEP(LEFT), 1u, t0, now(), t, MAX_RISES);
+    CHECK(n == 10u, "%u pulses in 10.5 ms at 1000 us, want 10", n);
+    if (n == 0u) return;
+    check_first(LEFT, t[0], t0, 1000u);
+    check_spacing(LEFT, t, 0u, n, 1000u);
+    check_pulses(LEFT, t, n, 1);
+}
+
+/* Pulses keep their times while the ADC converts and the main loop polls I2C bursts. */
+static void case_step_under_load(void)
+{
+    static uint64_t t[MAX_RISES];
+    uint8_t buf[14];
+    uint64_t t0;
+    unsigned i, k, n;
+    reset72();
+    robot_stepper_init();
+    robot_i2c_init();
+    robot_adc_start(0x03u);
+    t0 = now();
+    robot_stepper_command(LEFT, 200u, 0u);
+    robot_stepper_command(RIGHT, 230u, 1u);
+    for (i = 0u; i < 20u; i++) {
+        int8_t rc = robot_i2c_read_reg(0x68u, 0x3Bu, buf, 14u);
+        CHECK(rc == ROBOT_I2C_OK, "burst %u: rc %d", i, rc);
+        for (k = 0u; k < 14u; k++)
+            CHECK(buf[k] == regmodel.i2c.regs[0x3Bu + k], "burst %u byte %u: 0x%02X, want 0x%02X", i, k, buf[k],
+                  regmodel.i2c.regs[0x3Bu + k]);
+        regmodel_run_us(150u);
+    }
+    n = edges(PIN_STEP(LEFT), 1u, t0, now(), t, MAX_RISES);
+    CHECK(n == (unsigned)((now() - t0) / us(200u)), "left: %u pulses in %ld us at 200", n, to_us(now() - t0));
+    check_spacing(LEFT, t, 0u, n, 200u);
+    check_pulses(LEFT, t, n, 1);
+    n = edges(PIN_STEP(RIGHT), 1u, t0, now(), t, MAX_RISES);
+    check_spacing(RIGHT, t, 0u, n, 230u);
+    check_pulses(RIGHT, t, n, 1);
+    CHECK(regmodel.adc.isr_calls > 100u, "only %u ADC interrupts meanwhile", regmodel.adc.isr_calls);
+}
+
+/* ---- I2C ------------------------------------------------------------------------------------------------ */
+
+/* 400 kHz or the fastest below it, TRISE for 300 ns, PB6/PB7 alternate open-drain. */
+static void check_i2c_setup(void)
+{
+    uint32_t apb1 = regmodel.hclk / ((regmodel.rcc.cfgr & (4u << 8)) ? 2u : 1u);
+    uint32_t mhz = apb1 / 1000000u, trise = regmodel.i2c.trise;
+    uint64_t scl = regmodel_i2c_scl_cycles(), unit = 3u * (regmodel.hclk / apb1);   /* one CCR step */
+    unsigned pin;
+    for (pin = PIN_SCL; pin <= PIN_SDA; pin++)
+        CHECK((regmodel_pin_mode(1, pin) >> 2) == 3u && (regmodel_pin_mode(1, pin) & 3u) != 0u,
+              "PB%u mode 0x%X: not alternate open-drain", pin, (unsigned)regmodel_pin_mode(1, pin));
+    CHECK(regmodel.i2c.ccr & (1u << 15), "I2C not in fast mode");
+    CHECK(scl > 0u && regmodel.hclk / scl <= 400000u && regmodel.hclk / (scl - unit) > 400000u,
+          "SCL %lu Hz: not the fastest rate <= 400 kHz", scl ? (unsigned long)(regmodel.hclk / scl) : 0ul);
+    CHECK((trise - 1u) * 1000u <= 300u * mhz && trise * 1000u > 300u * mhz,
+          "TRISE %u at %u MHz: not the 300 ns of fast mode", (unsigned)trise, (unsigned)mhz);
+    CHECK(regmodel.i2c.cr1 & 1u, "I2C not enabled (PE)");
+}
+
+static void case_i2c_setup(void)
+{
+    reset72();
+    robot_i2c_init();
+    regmodel_sync();
+    check_i2c_setup();
+    CHECK(regmodel.i2c.swrst == 1u, "%u SWRST at init, want 1", regmodel.i2c.swrst);
+}
+
+static void case_i2c_setup_hsi(void)
+{
+    regmodel_reset(8000000u, REGMODEL_CFGR_HSI, CSR_POR | CSR_PIN);
+    robot_i2c_init();
+    regmodel_sync();
+    check_i2c_setup();
+}
+
+/* One read: rc OK, the data, the slave sent exactly len bytes and only the last was NACKed, a STOP. */
+static void check_read(uint8_t reg, uint8_t len)
+{
+    uint8_t buf[40];
+    unsigned i, stops = regmodel.i2c.stops;
+    uint64_t t0;
+    int8_t rc;
+    memset(buf, 0xEE, sizeof buf);
+    t0 = now();
+    rc = robot_i2c_read_reg(0x68u, reg, buf, len);
+    regmodel_sync();
+    CHECK(rc == ROBOT_I2C_OK, "read %u from 0x%02X: rc %d", len, reg, rc);
+    for (i = 0u; i < len; i++)
+        CHECK(buf[i] == regmodel.i2c.regs[(uint8_t)(reg + i)], "read %u: byte %u 0x%02X, want 0x%02X", len, i, buf[i],
+              regmodel.i2c.regs[(uint8_t)(reg + i)]);
+    for (i = len; i < sizeof buf; i++) CHECK(buf[i] == 0xEEu, "read %u: byte %u written", len, i);
+    CHECK(regmodel.i2c.rd_sent == len, "read %u: the slave sent %u bytes", len, regmodel.i2c.rd_sent);
+    CHECK(regmodel.i2c.rd_nacked_at == (int)len - 1, "read %u: first NACK at byte %d, want %d", len,
+          regmodel.i2c.rd_nacked_at, (int)len - 1);
+    CHECK(regmodel.i2c.rd_acked_after_nack == 0u, "read %u: a byte ACKed after the NACK", len);
+    CHECK(regmodel.i2c.stops == stops + 1u, "read %u: %u STOPs, want 1", len, regmodel.i2c.stops - stops);
+    CHECK(!regmodel.i2c.master && regmodel.i2c.ev == 0, "read %u: the bus not released", len);
+    CHECK((regmodel.i2c.cr1 & (1u << 11)) == 0u, "read %u: POS left set", len);
+    /* START, address, register, repeated START, address, len bytes, STOP at 9 clocks a byte, + 1 ms: not the timeout */
+    CHECK(now() - t0 < (uint64_t)(3u + 9u * (3u + len)) * regmodel_i2c_scl_cycles() + us(100),
+          "read %u took %ld us", len, to_us(now() - t0));
+}
+
+static void case_i2c_who_am_i(void)
+{
+    uint8_t id = 0u;
+    reset72();
+    robot_i2c_init();
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &id, 1u) == ROBOT_I2C_OK && id == 0x68u, "WHO_AM_I 0x%02X", id);
+    check_read(0x75u, 1u);
+}
+
+static void case_i2c_read_1(void)
+{
+    reset72();
+    robot_i2c_init();
+    check_read(0x3Bu, 1u);
+}
+
+static void case_i2c_read_2(void)
+{
+    reset72();
+    robot_i2c_init();
+    check_read(0x3Bu, 2u);
+}
+
+static void case_i2c_read_14(void)
+{
+    reset72();
+    robot_i2c_init();
+    check_read(0x3Bu, 14u);
+}
+
+static void case_i2c_read_lengths(void)
+{
+    uint8_t len;
+    reset72();
+    robot_i2c_init();
+    for (len = 1u; len <= 32u; len++) check_read((uint8_t)(0x20u + len), len);
+}
+
+static void case_i2c_write(void)
+{
+    static const uint8_t wake[] = {0x6Bu, 0x01u}, cfg[] = {0x19u, 7u, 3u, 0x18u};
+    uint8_t back[3] = {0u, 0u, 0u}, before[256];
+    reset72();
+    robot_i2c_init();
+    CHECK(robot_i2c_write(0x68u, wake, 2u) == ROBOT_I2C_OK, "write PWR_MGMT_1");
+    CHECK(regmodel.i2c.regs[0x6B] == 0x01u, "PWR_MGMT_1 0x%02X, want 0x01", regmodel.i2c.regs[0x6B]);
+    CHECK(robot_i2c_write(0x68u, cfg, 4u) == ROBOT_I2C_OK, "write SMPLRT_DIV..GYRO_CONFIG");
+    CHECK(regmodel.i2c.regs[0x19] == 7u && regmodel.i2c.regs[0x1A] == 3u && regmodel.i2c.regs[0x1B] == 0x18u,
+          "registers 0x19..0x1B: %u %u %u", regmodel.i2c.regs[0x19], regmodel.i2c.regs[0x1A], regmodel.i2c.regs[0x1B]);
+    CHECK(robot_i2c_read_reg(0x68u, 0x19u, back, 3u) == ROBOT_I2C_OK && memcmp(back, cfg + 1, 3u) == 0,
+          "read back %u %u %u", back[0], back[1], back[2]);
+    memcpy(before, regmodel.i2c.regs, sizeof before);
+    CHECK(robot_i2c_write(0x68u, NULL, 0u) == ROBOT_I2C_OK, "address probe (no data)");
+    regmodel_sync();
+    CHECK(memcmp(before, regmodel.i2c.regs, sizeof before) == 0, "the probe changed a register");
+    CHECK(!regmodel.i2c.master && regmodel.i2c.ev == 0, "the bus not released");
+}
+
+/* NACK: fast (no timeout), a STOP, the bus released; absent device and wrong address alike. */
+static void case_i2c_nack(void)
+{
+    uint8_t b = 0u, buf[14];
+    static const uint8_t wake[] = {0x6Bu, 0x01u};
+    unsigned stops;
+    uint64_t t0;
+    reset72();
+    robot_i2c_init();
+    regmodel.i2c.present = 0u;
+    stops = regmodel.i2c.stops;
+    t0 = now();
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &b, 1u) == ROBOT_I2C_NACK, "absent: read not NACK");
+    CHECK(now() - t0 < 12u * regmodel_i2c_scl_cycles() + us(20), "absent: NACK after %ld us", to_us(now() - t0));
+    CHECK(regmodel.i2c.stops == stops + 1u && !regmodel.i2c.master, "absent: no STOP after the NACK");
+    CHECK((regmodel.i2c.sr1 & (1u << 10)) == 0u, "AF not cleared");
+    CHECK(robot_i2c_write(0x68u, wake, 2u) == ROBOT_I2C_NACK, "absent: write not NACK");
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 14u) == ROBOT_I2C_OK && robot_i2c_poll() == ROBOT_I2C_NACK,
+          "absent: start_read + poll not NACK");
+    CHECK(regmodel.i2c.addr_nacks == 3u, "%u address NACKs, want 3", regmodel.i2c.addr_nacks);
+    regmodel.i2c.present = 1u;
+    CHECK(robot_i2c_read_reg(0x69u, 0x75u, &b, 1u) == ROBOT_I2C_NACK, "wrong address: read not NACK");
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &b, 1u) == ROBOT_I2C_OK && b == 0x68u, "after the NACKs: WHO_AM_I");
+}
+
+static void case_i2c_data_nack(void)
+{
+    static const uint8_t wake[] = {0x6Bu, 0x01u};
+    uint8_t before;
+    reset72();
+    robot_i2c_init();
+    before = regmodel.i2c.regs[0x6B];
+    regmodel.i2c.nack_data_after = 1u;       /* the register number ACKed, the data byte not */
+    CHECK(robot_i2c_write(0x68u, wake, 2u) == ROBOT_I2C_NACK, "data NACK: write not NACK");
+    regmodel_sync();
+    CHECK(regmodel.i2c.data_nacks == 1u && regmodel.i2c.regs[0x6B] == before, "the data byte was taken");
+    CHECK(!regmodel.i2c.master && regmodel.i2c.ev == 0, "the bus not released");
+    regmodel.i2c.nack_data_after = 0u;
+    CHECK(robot_i2c_write(0x68u, wake, 2u) == ROBOT_I2C_OK && regmodel.i2c.regs[0x6B] == 0x01u, "write after it");
+}
+
+/* A wait bounded by ~1 ms, then the recovery (~0.15 ms): TIMEOUT within 1.5 ms. */
+static void check_timeout_call(int8_t rc, uint64_t t0, const char *what)
+{
+    CHECK(rc == ROBOT_I2C_TIMEOUT, "%s: rc %d, want TIMEOUT", what, rc);
+    CHECK(now() - t0 >= us(1000) && now() - t0 <= us(1500), "%s: returned after %ld us, want 1000..1500", what,
+          to_us(now() - t0));
+    CHECK((regmodel_pin_mode(1, PIN_SCL) >> 2) == 3u && (regmodel_pin_mode(1, PIN_SDA) >> 2) == 3u,
+          "%s: PB6/PB7 not back to alternate function", what);
+}
+
+static void case_i2c_stuck_sb(void)
+{
+    uint32_t cr2, ccr, trise;
+    unsigned swrst;
+    uint8_t id = 0u;
+    uint64_t t0;
+    reset72();
+    robot_i2c_init();
+    cr2 = regmodel.i2c.cr2, ccr = regmodel.i2c.ccr, trise = regmodel.i2c.trise, swrst = regmodel.i2c.swrst;
+    regmodel_i2c_stick(REGMODEL_STUCK_SB, 0u);
+    t0 = now();
+    check_timeout_call(robot_i2c_read_reg(0x68u, 0x75u, &id, 1u), t0, "SB never");
+    CHECK(regmodel.i2c.gpio_starts == 1u && regmodel.i2c.gpio_stops == 1u, "%u START, %u STOP on the pins, want 1, 1",
+          regmodel.i2c.gpio_starts, regmodel.i2c.gpio_stops);
+    CHECK(regmodel.i2c.swrst == swrst + 1u, "%u SWRST after the timeout, want 1", regmodel.i2c.swrst - swrst);
+    CHECK(regmodel.i2c.cr2 == cr2 && regmodel.i2c.ccr == ccr && regmodel.i2c.trise == trise
+              && (regmodel.i2c.cr1 & 1u),
+          "I2C not set up again after the reset");
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &id, 1u) == ROBOT_I2C_OK && id == 0x68u, "after the recovery: WHO_AM_I");
+}
+
+static void case_i2c_stuck_sda(void)
+{
+    unsigned swrst;
+    uint8_t id = 0u;
+    uint64_t t0;
+    reset72();
+    robot_i2c_init();
+    swrst = regmodel.i2c.swrst;
+    regmodel_i2c_stick(REGMODEL_STUCK_SDA, 5u);
+    t0 = now();
+    check_timeout_call(robot_i2c_read_reg(0x68u, 0x75u, &id, 1u), t0, "SDA held");
+    /* 5 clocks until the slave let SDA go, then 1 between the START and the STOP on the pins */
+    CHECK(regmodel.i2c.gpio_clocks == 5u + 1u, "%u SCL clocks, want 5 + 1", regmodel.i2c.gpio_clocks);
+    CHECK(regmodel.i2c.gpio_starts == 1u && regmodel.i2c.gpio_stops == 1u, "%u START, %u STOP on the pins, want 1, 1",
+          regmodel.i2c.gpio_starts, regmodel.i2c.gpio_stops);
+    CHECK(regmodel.i2c.swrst == swrst + 1u, "%u SWRST, want 1", regmodel.i2c.swrst - swrst);
+    check_i2c_setup();
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &id, 1u) == ROBOT_I2C_OK && id == 0x68u, "after the recovery: WHO_AM_I");
+}
+
+/* A bus that stays stuck: every call ends (TIMEOUT, bounded), 9 clocks each recovery. */
+static void case_i2c_stuck_forever(void)
+{
+    static const uint8_t wake[] = {0x6Bu, 0x01u};
+    uint8_t buf[14];
+    uint64_t t0;
+    reset72();
+    robot_i2c_init();
+    regmodel_i2c_stick(REGMODEL_STUCK_SDA, 0u);
+    t0 = now();
+    check_timeout_call(robot_i2c_read_reg(0x68u, 0x3Bu, buf, 14u), t0, "read");
+    t0 = now();
+    check_timeout_call(robot_i2c_write(0x68u, wake, 2u), t0, "write");
+    t0 = now();
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 14u) == ROBOT_I2C_OK, "start_read");
+    check_timeout_call(robot_i2c_poll(), t0, "start_read + poll");
+    /* each recovery: 9 clocks, then 1 between the START and the STOP it tries */
+    CHECK(regmodel.i2c.gpio_clocks == 3u * (9u + 1u), "%u SCL clocks in 3 recoveries, want 3 x (9 + 1)",
+          regmodel.i2c.gpio_clocks);
+}
+
+/* A slave left holding SDA by a reset: robot_i2c_init frees the bus, the first read works. */
+static void case_i2c_boot_recovery(void)
+{
+    uint8_t id = 0u;
+    reset72();
+    regmodel_i2c_stick(REGMODEL_STUCK_SDA, 3u);
+    robot_i2c_init();
+    regmodel_sync();
+    CHECK(regmodel.i2c.gpio_clocks == 3u + 1u, "%u SCL clocks at init, want 3 + 1 (START-STOP)",
+          regmodel.i2c.gpio_clocks);
+    CHECK(regmodel.i2c.swrst == 2u, "%u SWRST at init, want 2 (set-up, recovery)", regmodel.i2c.swrst);
+    check_i2c_setup();
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &id, 1u) == ROBOT_I2C_OK && id == 0x68u, "WHO_AM_I after init");
+}
+
+/* start_read does the transfer at once; poll returns its result once; BUS while one is pending. */
+static void case_i2c_async(void)
+{
+    static const uint8_t wake[] = {0x6Bu, 0x01u};
+    uint8_t buf[14], b;
+    unsigned k;
+    reset72();
+    robot_i2c_init();
+    memset(buf, 0, sizeof buf);
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 14u) == ROBOT_I2C_OK, "start_read");
+    for (k = 0u; k < 14u; k++) CHECK(buf[k] == regmodel.i2c.regs[0x3Bu + k], "byte %u", k);
+    CHECK(regmodel.i2c.rd_sent == 14u && regmodel.i2c.rd_nacked_at == 13, "the burst's bytes and NACK");
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 14u) == ROBOT_I2C_BUS, "second start_read while pending");
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, &b, 1u) == ROBOT_I2C_BUS, "read_reg while pending");
+    CHECK(robot_i2c_write(0x68u, wake, 2u) == ROBOT_I2C_BUS, "write while pending");
+    CHECK(robot_i2c_poll() == ROBOT_I2C_OK, "poll: the result");
+    CHECK(robot_i2c_poll() == ROBOT_I2C_BUS, "poll again: idle");
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 14u) == ROBOT_I2C_OK, "start_read after the poll");
+    robot_i2c_abort();
+    CHECK(robot_i2c_poll() == ROBOT_I2C_BUS, "poll after abort: idle");
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 0u) == ROBOT_I2C_BUS, "start_read of 0 bytes");
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, buf, 33u) == ROBOT_I2C_BUS, "start_read of 33 bytes");
+    CHECK(robot_i2c_read_reg(0x68u, 0x3Bu, buf, 0u) == ROBOT_I2C_BUS, "read_reg of 0 bytes");
+    CHECK(robot_i2c_poll() == ROBOT_I2C_BUS, "the refused calls left nothing pending");
+}
+
+/* ---- ADC ----------------------------------------------------------------------------------------------------- */
+
+/* robot_adc_latest against the model: the conversions the ISR took since the last call, the last value. */
+static void check_latest(uint8_t ch, unsigned *serviced_before)
+{
+    uint16_t counts = 0xFFFFu;
+    uint8_t n = robot_adc_latest(ch, &counts);
+    unsigned want = regmodel.adc.serviced[ch] - serviced_before[ch];
+    CHECK(n == (want > 255u ? 255u : want), "channel %u: %u conversions, want %u", ch, n, want);
+    if (want > 0u)
+        CHECK(counts == regmodel.adc.last_value[ch], "channel %u: latest %u, want %u", ch, counts,
+              regmodel.adc.last_value[ch]);
+    serviced_before[ch] = regmodel.adc.serviced[ch];
+}
+
+static void case_adc_round_robin(void)
+{
+    unsigned before[8] = {0u}, i, n;
+    reset72();
+    robot_adc_start((1u << ROBOT_ADC_RANGE_CH) | (1u << ROBOT_ADC_OBSTACLE_CH));
+    regmodel_sync();
+    CHECK(regmodel_pin_mode(0, 0u) == 0u && regmodel_pin_mode(0, 1u) == 0u, "PA0/PA1 not analog");
+    CHECK(regmodel.gpio.crh[0] == 0x444444B4u, "GPIOA_CRH changed (USART1 pins)");
+    CHECK(regmodel.adc.rstcal_done && regmodel.adc.calibrated, "no calibration");
+    CHECK(regmodel.nvic_iser0 & (1u << 18), "ADC interrupt not enabled in the NVIC");
+    regmodel_run_us(2000u);
+    CHECK(regmodel.adc.serviced[0] >= 30u && regmodel.adc.serviced[1] >= 30u, "%u, %u conversions in 2 ms",
+          regmodel.adc.serviced[0], regmodel.adc.serviced[1]);
+    CHECK(dist(regmodel.adc.serviced[0], regmodel.adc.serviced[1]) <= 1u, "not in turn: %u, %u",
+          regmodel.adc.serviced[0], regmodel.adc.serviced[1]);
+    n = regmodel.adc.n_seq < REGMODEL_ADC_SEQ ? regmodel.adc.n_seq : REGMODEL_ADC_SEQ;
+    for (i = 0u; i < n; i++)
+        CHECK(regmodel.adc.seq[i] == i % 2u, "conversion %u on channel %u", i, regmodel.adc.seq[i]);
+    check_latest(0u, before);
+    check_latest(1u, before);
+    regmodel_run_us(1000u);
+    check_latest(0u, before);
+    check_latest(1u, before);
+    check_latest(0u, before);                /* again at once: 0 */
+    CHECK(regmodel.adc.overwritten == 0u, "%u conversions overwritten unread", regmodel.adc.overwritten);
+}
+
+static void case_adc_saturation(void)
+{
+    unsigned before[8] = {0u};
+    uint16_t counts;
+    reset72();
+    robot_adc_start(1u << ROBOT_ADC_RANGE_CH);
+    regmodel_run_us(20000u);
+    CHECK(regmodel.adc.serviced[0] > 255u, "only %u conversions in 20 ms", regmodel.adc.serviced[0]);
+    CHECK(robot_adc_latest(0u, &counts) == 255u, "count not saturated at 255");
+    before[0] = regmodel.adc.serviced[0];
+    regmodel_run_us(500u);
+    check_latest(0u, before);
+}
+
+static void case_adc_single_channel(void)
+{
+    unsigned before[8] = {0u}, i, n;
+    reset72();
+    robot_adc_start(1u << ROBOT_ADC_OBSTACLE_CH);
+    regmodel_run_us(1000u);
+    regmodel_sync();
+    CHECK(regmodel_pin_mode(0, 0u) == 4u, "PA0 changed (not in the mask)");
+    n = regmodel.adc.n_seq < REGMODEL_ADC_SEQ ? regmodel.adc.n_seq : REGMODEL_ADC_SEQ;
+    CHECK(n > 10u, "%u conversions in 1 ms", n);
+    for (i = 0u; i < n; i++) CHECK(regmodel.adc.seq[i] == 1u, "conversion %u on channel %u", i, regmodel.adc.seq[i]);
+    check_latest(0u, before);
+    check_latest(1u, before);
+}
+
+/* A new mask: the old channels stop, the counts restart, no conversion is started over another. */
+static void case_adc_restart(void)
+{
+    unsigned before[8] = {0u}, conv1;
+    uint16_t counts;
+    reset72();
+    robot_adc_start(0x03u);
+    regmodel_run_us(1000u);
+    robot_adc_start(0x01u);
+    regmodel_sync();
+    CHECK(robot_adc_latest(1u, &counts) == 0u && robot_adc_latest(0u, &counts) == 0u, "counts not restarted");
+    before[0] = regmodel.adc.serviced[0];
+    before[1] = regmodel.adc.serviced[1];
+    conv1 = regmodel.adc.conversions[1];
+    regmodel_run_us(2000u);
+    CHECK(regmodel.adc.conversions[1] == conv1, "channel 1 still converted");
+    CHECK(regmodel.adc.serviced[0] > before[0], "channel 0 stopped");
+    check_latest(0u, before);
+    check_latest(1u, before);
+    robot_adc_start(0u);
+    regmodel_sync();
+    conv1 = regmodel.adc.conversions[0];
+    regmodel_run_us(1000u);
+    CHECK(regmodel.adc.conversions[0] == conv1, "mask 0: still converting");
+}
+
+/* A calibration that never ends: robot_adc_start returns (bounded), no conversions (count 0). */
+static void case_adc_calibration_stuck(void)
+{
+    uint16_t counts;
+    uint64_t t0;
+    reset72();
+    regmodel.adc.cal_stuck = 1u;
+    t0 = now();
+    robot_adc_start(0x03u);
+    CHECK(now() - t0 <= us(3000), "robot_adc_start took %ld us", to_us(now() - t0));
+    regmodel_run_us(2000u);
+    CHECK(robot_adc_latest(0u, &counts) == 0u && robot_adc_latest(1u, &counts) == 0u, "conversions counted");
+}
+
+/* ---- reset cause, watchdog, UART ------------------------------------------------------------------------------ */
+
+static void reset_case(uint32_t csr, uint8_t want)
+{
+    uint8_t got;
+    regmodel_reset(HCLK, REGMODEL_CFGR_72MHZ, csr | 3u);   /* LSION, LSIRDY */
+    got = robot_reset_cause();
+    regmodel_sync();
+    CHECK(got == want, "CSR 0x%08X: cause 0x%02X, want 0x%02X", (unsigned)csr, got, want);
+    CHECK((regmodel.rcc.csr & 0xFF000000u) == 0u, "reset flags not cleared: CSR 0x%08X", (unsigned)regmodel.rcc.csr);
+    CHECK((regmodel.rcc.csr & 1u) == 1u, "LSION cleared");
+    regmodel.rcc.csr |= CSR_POR | CSR_PIN;   /* the first call's answer is kept */
+    CHECK(robot_reset_cause() == want, "second call: 0x%02X, want 0x%02X", robot_reset_cause(), want);
+}
+
+static void case_reset_power(void) { reset_case(CSR_POR | CSR_PIN, ROBOT_RESET_POWER); }
+static void case_reset_pin(void) { reset_case(CSR_PIN, ROBOT_RESET_EXTERNAL); }
+static void case_reset_watchdog(void) { reset_case(CSR_IWDG | CSR_PIN, ROBOT_RESET_WATCHDOG); }
+static void case_reset_wwdg(void) { reset_case(CSR_WWDG | CSR_PIN, ROBOT_RESET_WATCHDOG); }
+static void case_reset_software(void) { reset_case(CSR_SFT | CSR_PIN, 0u); }
+static void case_reset_low_power(void) { reset_case(CSR_LPWR | CSR_PIN, 0u); }
+
+/* The reset ROBOT_WATCHDOG_MS after the last reload (at the model's nominal 40 kHz LSI, to one
+ * prescaled LSI period: the counter's phase). */
+static void check_watchdog_fires(uint64_t t_reload)
+{
+    regmodel_run_us(ROBOT_WATCHDOG_MS * 1000u + 5000u);
+    CHECK(regmodel.iwdg.reset_at != 0u, "no watchdog reset");
+    if (regmodel.iwdg.reset_at != 0u)
+        CHECK(dist(regmodel.iwdg.reset_at - t_reload, us(ROBOT_WATCHDOG_MS * 1000u)) <= us(100),
+              "watchdog reset %ld us after the reload, want %u", to_us(regmodel.iwdg.reset_at - t_reload),
+              (unsigned)(ROBOT_WATCHDOG_MS * 1000u));
+}
+
+static void case_watchdog_timeout(void)
+{
+    reset72();
+    robot_watchdog_start();
+    CHECK(regmodel.iwdg.running, "watchdog not started");
+    CHECK(regmodel.iwdg.ignored_writes == 0u, "PR/RLR written while locked");
+    check_watchdog_fires(now());
+}
+
+static void case_watchdog_kick(void)
+{
+    unsigned i;
+    reset72();
+    robot_watchdog_start();
+    for (i = 0u; i < 25u; i++) {
+        regmodel_run_us(ROBOT_WATCHDOG_MS * 1000u * 2u / 3u);
+        robot_watchdog_kick();
+    }
+    CHECK(regmodel.iwdg.reset_at == 0u, "watchdog reset while kicked");
+    check_watchdog_fires(now());
+}
+
+static void case_uart(void)
+{
+    uint16_t n, i;
+    reset72();
+    n = robot_uart_free();
+    CHECK(n >= 32u, "robot_uart_free %u: not a telemetry frame", n);
+    for (i = 0u; i < n; i++) robot_uart_put((uint8_t)(i * 7u + 1u));
+    CHECK(regmodel.n_uart == n, "%u bytes sent, want %u", regmodel.n_uart, n);
+    for (i = 0u; i < n && i < REGMODEL_UART; i++)
+        CHECK(regmodel.uart[i] == (uint8_t)(i * 7u + 1u), "byte %u: 0x%02X", i, regmodel.uart[i]);
+    CHECK(robot_uart_free() == n, "robot_uart_free changed after the bytes went out");
+}
+
+/* The model's own error checks count (so "no model error" in every case means something). */
+static void case_model_errors(void)
+{
+    reset72();
+    (void)ROBOT_REG(0x40020000u);            /* DMA1: not the board's */
+    regmodel_sync();
+    CHECK(regmodel.errors == 1u, "unexpected register: %u errors", regmodel.errors);
+    (void)ROBOT_REG(0x40005400u);            /* I2C1 with its clock off */
+    regmodel_sync();
+    CHECK(regmodel.errors == 2u, "clock off: %u errors", regmodel.errors);
+    regmodel.errors = 0u;
+}
+
+/* ---- main ----------------------------------------------------------------------------------------------------- */
+
+typedef struct {
+    const char *name;
+    void (*run)(void);
+} test_case_t;
+
+#define CASE(n) {#n, case_##n}
+static const test_case_t cases[] = {
+    CASE(step_init), CASE(step_en_polarity), CASE(step_forward), CASE(step_reverse),
+    CASE(step_long_intervals), CASE(step_min_clamp), CASE(step_change_at_boundary), CASE(step_long_change),
+    CASE(step_stop),
+    CASE(step_hsi_clock), CASE(step_under_load),
+    CASE(i2c_setup), CASE(i2c_setup_hsi), CASE(i2c_who_am_i), CASE(i2c_read_1), CASE(i2c_read_2),
+    CASE(i2c_read_14), CASE(i2c_read_lengths), CASE(i2c_write), CASE(i2c_nack), CASE(i2c_data_nack),
+    CASE(i2c_stuck_sb), CASE(i2c_stuck_sda), CASE(i2c_stuck_forever), CASE(i2c_boot_recovery), CASE(i2c_async),
+    CASE(adc_round_robin), CASE(adc_saturation), CASE(adc_single_channel), CASE(adc_restart),
+    CASE(adc_calibration_stuck),
+    CASE(reset_power), CASE(reset_pin), CASE(reset_watchdog), CASE(reset_wwdg), CASE(reset_software),
+    CASE(reset_low_power), CASE(watchdog_timeout), CASE(watchdog_kick), CASE(uart), CASE(model_errors),
+};
+
+int main(int argc, char **argv)
+{
+    size_t i;
+    if (argc == 2 && strcmp(argv[1], "--list") == 0) {
+        for (i = 0u; i < sizeof cases / sizeof cases[0]; i++) printf("%s\n", cases[i].name);
+        return 0;
+    }
+    for (i = 0u; argc == 2 && i < sizeof cases / sizeof cases[0]; i++) {
+        if (strcmp(argv[1], cases[i].name) != 0) continue;
+        s_case = cases[i].name;
+        cases[i].run();
+        regmodel_sync();
+        CHECK(regmodel.errors == 0u, "model: %u errors, the first: %s", regmodel.errors, regmodel.first_error);
+        if (s_failures == 0u) printf("PASS %s\n", s_case);
+        return s_failures == 0u ? 0 : 1;
+    }
+    fprintf(stderr, "usage: %s CASE | --list\n", argv[0]);
+    return 2;
+}
