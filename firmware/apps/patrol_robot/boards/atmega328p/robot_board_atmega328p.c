@@ -1,0 +1,600 @@
+/*
+ * The patrol robot's board layer on the ATmega328P (robot_hal.h), at register level
+ * with avr-libc's headers only (no Arduino core).  Pins and constants: robot_board.h.
+ *
+ *   steppers  Timer1's compare A (left) and B (right) interrupts on hal_init's free-running
+ *             clk/1 counter; each pulses its STEP pin and schedules the next compare
+ *   I2C       TWI master at 400 kHz, every transfer run by the TWI interrupt; the blocking
+ *             calls wait for it (each step bounded), robot_i2c_poll picks up the result
+ *   ADC       AVcc reference, clk/128; the ADC interrupt converts the channels of a mask in turn
+ *   watchdog  the reset flags saved from .init3, then WDT system-reset mode at 30 ms
+ *   UART      a 128-byte transmit ring drained by the UDRE interrupt (hal_init set up USART0)
+ *
+ * The same file is compiled on the host against a register model (tests/c/robot_avr_regmodel/,
+ * run by tests/test_robot_avr_board.py).
+ */
+#include <stddef.h>
+#include <stdint.h>
+#include <avr/io.h>
+#include <avr/interrupt.h>
+#include <avr/wdt.h>
+#include <util/twi.h>
+
+#include "it3_hal.h"
+#include "robot_hal.h"
+
+#ifndef F_CPU
+#define F_CPU 16000000UL
+#endif
+#if F_CPU != ROBOT_STEP_TICK_HZ
+#error "ROBOT_STEP_TICK_HZ is Timer1 at clk/1: it must equal F_CPU"
+#endif
+#if ROBOT_WATCHDOG_MS != 30
+#error "ROBOT_WATCHDOG_MS must match the WDTO_30MS of robot_watchdog_start"
+#endif
+
+/* avr-libc's start-up code runs .init3 before it sets up .data and .bss (.init4): the saved
+ * flags live in .noinit, and the function has no prologue or return (the init sections fall
+ * through into each other).  The host register model calls it as an ordinary function. */
+#if defined(__AVR__)
+#define BOARD_EARLY_INIT __attribute__((naked, used, section(".init3")))
+#define BOARD_NOINIT __attribute__((section(".noinit")))
+#else
+#define BOARD_EARLY_INIT
+#define BOARD_NOINIT
+#endif
+
+/* Inlined into the interrupts that call it with constant arguments (no call, fewer registers saved). */
+#define BOARD_ISR_INLINE static inline __attribute__((always_inline))
+
+#define BIT(n) ((uint8_t)(1u << (n)))
+
+/* Interrupts off, and back to how they were.  The empty asm statements keep the compiler from
+ * moving accesses to the state shared with an interrupt out of the section. */
+#define BOARD_BARRIER() __asm__ __volatile__("" ::: "memory")
+
+static inline uint8_t board_lock(void)
+{
+    uint8_t sreg = SREG;
+    cli();
+    BOARD_BARRIER();
+    return sreg;
+}
+
+static inline void board_unlock(uint8_t sreg)
+{
+    BOARD_BARRIER();
+    SREG = sreg;
+}
+
+/* ==== steppers ======================================================================= */
+
+#define STEP_LEFT   PD2
+#define DIR_LEFT    PD5
+#define STEP_RIGHT  PD3
+#define DIR_RIGHT   PD6
+#define STEPPER_EN  PB0               /* active low */
+
+#define STEP_PULSE_TICKS 32u          /* 2 us high: DRV8825 needs 1.9 us, A4988 1 us */
+#define STEP_HALF_WRAP 32768u         /* the compare step of a long interval's waits */
+
+/*
+ * One channel.  An interval below 65536 ticks is one compare step.  A longer one is a first
+ * step of 32768..65535 ticks and then `waits` steps of half a wrap (32768): no step is ever
+ * shorter than the interrupt's latency, so no compare match is missed.  The main loop puts a
+ * new command into next_* and sets pending; the interrupt takes it at a pulse, so a direction
+ * change is written right after a pulse and stands for a whole interval before the next one.
+ * The main loop touches a channel only between board_lock and board_unlock.
+ */
+typedef struct {
+    int32_t position;         /* microsteps pulsed since init, + forwards */
+    uint32_t waits_left;      /* half-wrap compare steps still to wait before the next pulse */
+    uint32_t waits;           /* the running interval: its half-wrap steps ... */
+    uint16_t first;           /* ... after a first step of this many ticks */
+    uint8_t reverse;          /* the DIR pin's setting: 1 backwards (a pulse counts -1) */
+    uint8_t pending;          /* 1: next_* hold a command for the next pulse */
+    uint32_t next_waits;
+    uint16_t next_first;
+    uint8_t next_reverse;
+} stepper_channel_t;
+
+static stepper_channel_t s_stepper[ROBOT_STEPPERS];
+
+/* The DIR pin of channel ch (forwards: left high, right low, the right motor is mirrored). */
+BOARD_ISR_INLINE void stepper_write_dir(uint8_t ch, uint8_t reverse)
+{
+    if (ch == 0u) {
+        if (reverse) PORTD &= (uint8_t)~BIT(DIR_LEFT); else PORTD |= BIT(DIR_LEFT);
+    } else {
+        if (reverse) PORTD |= BIT(DIR_RIGHT); else PORTD &= (uint8_t)~BIT(DIR_RIGHT);
+    }
+}
+
+/* Move channel ch's compare register on by ticks (OCR1A left, OCR1B right). */
+BOARD_ISR_INLINE void stepper_advance_compare(uint8_t ch, uint16_t ticks)
+{
+    if (ch == 0u) OCR1A = (uint16_t)(OCR1A + ticks); else OCR1B = (uint16_t)(OCR1B + ticks);
+}
+
+/*
+ * The compare interrupt of channel ch (a constant once inlined).  Timer1's 16-bit registers
+ * share one TEMP byte, which a compare write and a TCNT1L read change: a main loop reading
+ * TCNT1 byte by byte with interrupts enabled (hal_cycles) would get a wrong high byte, so
+ * TEMP (what reading TCNT1H returns, and writing TCNT1H sets) is put back on exit.
+ */
+BOARD_ISR_INLINE void stepper_on_compare(uint8_t ch)
+{
+    stepper_channel_t *s = &s_stepper[ch];
+    uint8_t step_bit = ch == 0u ? BIT(STEP_LEFT) : BIT(STEP_RIGHT);
+    uint8_t temp = TCNT1H;
+    uint8_t rise, n;
+    uint32_t waits;
+    uint16_t first;
+
+    if (s->waits_left != 0u) {                      /* a long interval: half a wrap more */
+        s->waits_left--;
+        stepper_advance_compare(ch, STEP_HALF_WRAP);
+        TCNT1H = temp;
+        return;
+    }
+    PORTD |= step_bit;
+    rise = TCNT1L;
+    if (s->reverse) s->position--; else s->position++;
+    if (s->pending) {
+        s->first = first = s->next_first;
+        s->waits = waits = s->next_waits;
+    } else {
+        first = s->first;
+        waits = s->waits;
+    }
+    stepper_advance_compare(ch, first);
+    s->waits_left = waits;
+    /* the rest of the 2 us; n bounds it should TCNT1 stand still (a turn takes more than a cycle) */
+    for (n = STEP_PULSE_TICKS; n != 0u && (uint8_t)(TCNT1L - rise) < STEP_PULSE_TICKS; n--) {
+    }
+    PORTD &= (uint8_t)~step_bit;
+    if (s->pending) {
+        s->reverse = s->next_reverse;
+        stepper_write_dir(ch, s->reverse);
+        s->pending = 0u;
+    }
+    TCNT1H = temp;
+}
+
+ISR(TIMER1_COMPA_vect)
+{
+    stepper_on_compare(0u);
+}
+
+ISR(TIMER1_COMPB_vect)
+{
+    stepper_on_compare(1u);
+}
+
+static uint8_t stepper_compare_bit(uint8_t ch)
+{
+    return ch == 0u ? BIT(OCIE1A) : BIT(OCIE1B);
+}
+
+void robot_stepper_init(void)
+{
+    uint8_t sreg = board_lock();
+    uint8_t ch;
+    TIMSK1 &= (uint8_t)~(BIT(OCIE1A) | BIT(OCIE1B));
+    PORTB |= BIT(STEPPER_EN);                       /* high before output: never a low glitch */
+    DDRB |= BIT(STEPPER_EN);
+    PORTD &= (uint8_t)~(BIT(STEP_LEFT) | BIT(DIR_LEFT) | BIT(STEP_RIGHT) | BIT(DIR_RIGHT));
+    DDRD |= (uint8_t)(BIT(STEP_LEFT) | BIT(DIR_LEFT) | BIT(STEP_RIGHT) | BIT(DIR_RIGHT));
+    for (ch = 0u; ch < ROBOT_STEPPERS; ch++) {
+        s_stepper[ch].position = 0;
+        s_stepper[ch].waits_left = 0u;
+        s_stepper[ch].reverse = 0u;
+        s_stepper[ch].pending = 0u;
+        stepper_write_dir(ch, 0u);
+    }
+    board_unlock(sreg);
+}
+
+void robot_stepper_enable(uint8_t on)
+{
+    if (on) PORTB &= (uint8_t)~BIT(STEPPER_EN); else PORTB |= BIT(STEPPER_EN);
+}
+
+void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
+{
+    stepper_channel_t *s;
+    uint8_t compare_bit, sreg;
+    uint32_t waits = 0u;
+    uint16_t first;
+
+    if (ch >= ROBOT_STEPPERS) return;
+    s = &s_stepper[ch];
+    compare_bit = stepper_compare_bit(ch);
+    reverse = reverse != 0u;
+    if (interval_ticks != 0u && interval_ticks < ROBOT_STEP_MIN_TICKS) interval_ticks = ROBOT_STEP_MIN_TICKS;
+    if (interval_ticks > 0xFFFFu) {                 /* first step 32768..65535, then half wraps */
+        waits = (interval_ticks >> 15) - 1u;
+        first = (uint16_t)((interval_ticks & (STEP_HALF_WRAP - 1u)) + STEP_HALF_WRAP);
+    } else {
+        first = (uint16_t)interval_ticks;
+    }
+
+    sreg = board_lock();
+    if (interval_ticks == 0u) {                     /* stop now */
+        TIMSK1 &= (uint8_t)~compare_bit;
+        s->pending = 0u;
+    } else if (TIMSK1 & compare_bit) {              /* running: from its next pulse */
+        s->next_first = first;
+        s->next_waits = waits;
+        s->next_reverse = reverse;
+        s->pending = 1u;
+    } else {                                        /* stopped: DIR now, the first pulse an interval away */
+        s->reverse = reverse;
+        stepper_write_dir(ch, reverse);
+        s->first = first;
+        s->waits = waits;
+        s->waits_left = waits;
+        s->pending = 0u;
+        if (ch == 0u) {
+            OCR1A = (uint16_t)(TCNT1 + first);
+            TIFR1 = BIT(OCF1A);                     /* the match flag set while stopped (write 1 clears) */
+        } else {
+            OCR1B = (uint16_t)(TCNT1 + first);
+            TIFR1 = BIT(OCF1B);
+        }
+        TIMSK1 |= compare_bit;
+    }
+    board_unlock(sreg);
+}
+
+int32_t robot_stepper_position(uint8_t ch)
+{
+    int32_t position;
+    uint8_t sreg;
+    if (ch >= ROBOT_STEPPERS) return 0;
+    sreg = board_lock();
+    position = s_stepper[ch].position;
+    board_unlock(sreg);
+    return position;
+}
+
+/* ==== I2C (TWI) ======================================================================= */
+
+/*
+ * Every transfer is run by the TWI interrupt, step by step (a step: TWINT, the status in TWSR);
+ * robot_i2c_write and robot_i2c_read_reg start one and wait for its end, each step bounded.
+ * (Polling TWINT instead would not run in simavr 1.6, the virtual robot's emulator, where a 1
+ * written to TWINT does not clear it; the interrupt comes at each step there as on hardware.)
+ * A blocking transfer replaces a result of robot_i2c_start_read not yet polled.
+ */
+#define TWI_HZ 400000UL
+#define TWI_TWBR ((F_CPU / TWI_HZ - 16UL) / 2UL)    /* prescaler 1: SCL = F_CPU / (16 + 2 TWBR) */
+#if TWI_TWBR < 10 || TWI_TWBR > 255 || F_CPU % TWI_HZ != 0
+#error "TWI: F_CPU gives no exact 400 kHz TWBR"
+#endif
+#define TWI_STEP_CYCLES (F_CPU / 1000UL)    /* a blocking transfer gives up when a step takes 1 ms */
+#define TWI_ASYNC_CYCLES (F_CPU / 500UL)    /* robot_i2c_poll gives up 2 ms after the start */
+#define TWI_STOP_LOOPS 50u                  /* bound of a STOP's wait: 50 turns of 8 cycles, 25 us */
+#define TWI_READ_MAX 32u
+
+/* The running transfer: START, SLA+W, tx bytes, then (rx_left != 0) repeated START, SLA+R and
+ * rx bytes, the last one NACKed, then STOP. */
+typedef struct {
+    uint8_t sla_w;            /* the address shifted left, write bit 0 */
+    const volatile uint8_t *tx;   /* bytes still to write and their count */
+    uint8_t tx_left;
+    volatile uint8_t *rx;     /* where the next read byte goes, and how many are still to read */
+    uint8_t rx_left;
+    uint8_t reg;              /* the register byte of a read: tx points at it */
+    uint16_t steps_left;      /* steps the transfer may still take (one more: a broken bus, ROBOT_I2C_BUS) */
+    int8_t result;            /* ROBOT_I2C_BUSY while running; idle (done and reported) is ROBOT_I2C_OK */
+    uint32_t started;         /* hal_cycles() at robot_i2c_start_read */
+} twi_transfer_t;
+
+static volatile twi_transfer_t s_twi;
+
+/* Hand the bus back to the TWI for the next step (TWINT written 1 clears it). */
+BOARD_ISR_INLINE void twi_go(uint8_t bits)
+{
+    TWCR = (uint8_t)(BIT(TWINT) | BIT(TWEN) | BIT(TWIE) | bits);
+}
+
+/* The transfer ends: a STOP (with a bus error it only resets the TWI), the interrupt off. */
+BOARD_ISR_INLINE void twi_finish(int8_t result)
+{
+    TWCR = (uint8_t)(BIT(TWINT) | BIT(TWEN) | BIT(TWSTO));
+    s_twi.result = result;
+}
+
+/* One step of the transfer, after TWINT. */
+BOARD_ISR_INLINE void twi_step(void)
+{
+    if (--s_twi.steps_left == 0u) {                 /* more steps than the transfer has */
+        twi_finish(ROBOT_I2C_BUS);
+        return;
+    }
+    switch (TW_STATUS) {
+    case TW_START:                                  /* every transfer begins by writing */
+        TWDR = s_twi.sla_w;
+        twi_go(0u);
+        break;
+    case TW_REP_START:
+        TWDR = (uint8_t)(s_twi.sla_w | TW_READ);
+        twi_go(0u);
+        break;
+    case TW_MT_SLA_ACK:
+    case TW_MT_DATA_ACK:
+        if (s_twi.tx_left != 0u) {
+            TWDR = *s_twi.tx;
+            s_twi.tx++;
+            s_twi.tx_left--;
+            twi_go(0u);
+        } else if (s_twi.rx_left != 0u) {
+            twi_go(BIT(TWSTA));
+        } else {
+            twi_finish(ROBOT_I2C_OK);
+        }
+        break;
+    case TW_MR_DATA_ACK:
+        *s_twi.rx = TWDR;
+        s_twi.rx++;
+        s_twi.rx_left--;
+        twi_go(s_twi.rx_left > 1u ? BIT(TWEA) : 0u);   /* ACK all but the last byte */
+        break;
+    case TW_MR_SLA_ACK:
+        twi_go(s_twi.rx_left > 1u ? BIT(TWEA) : 0u);
+        break;
+    case TW_MR_DATA_NACK:                           /* the last byte */
+        *s_twi.rx = TWDR;
+        s_twi.rx_left = 0u;
+        twi_finish(ROBOT_I2C_OK);
+        break;
+    case TW_MT_SLA_NACK:
+    case TW_MR_SLA_NACK:
+    case TW_MT_DATA_NACK:
+        twi_finish(ROBOT_I2C_NACK);
+        break;
+    case TW_MT_ARB_LOST:                            /* another master has the bus: no STOP */
+        TWCR = (uint8_t)(BIT(TWINT) | BIT(TWEN));
+        s_twi.result = ROBOT_I2C_BUS;
+        break;
+    default:                                        /* TW_BUS_ERROR, or no state of a master */
+        twi_finish(ROBOT_I2C_BUS);
+        break;
+    }
+}
+
+ISR(TWI_vect)
+{
+    twi_step();
+}
+
+/* Bounded wait while TWSTO is set (a STOP under way); 1 if it ended in time. */
+static uint8_t twi_stop_done(void)
+{
+    uint8_t loops;
+    for (loops = TWI_STOP_LOOPS; loops != 0u; loops--) {
+        if (!(TWCR & BIT(TWSTO))) return 1u;
+    }
+    return 0u;
+}
+
+/* Set up a transfer and send its START (the STOP of the one before finished first, bounded;
+ * a STOP that never ends resets the TWI). */
+static void twi_begin(uint8_t addr, const volatile uint8_t *tx, uint8_t tx_len, volatile uint8_t *rx, uint8_t rx_len)
+{
+    s_twi.sla_w = (uint8_t)(addr << 1);
+    s_twi.tx = tx;
+    s_twi.tx_left = tx_len;
+    s_twi.rx = rx;
+    s_twi.rx_left = rx_len;
+    s_twi.steps_left = (uint16_t)((uint16_t)tx_len + rx_len + 6u);  /* START, SLA+W, tx, START, SLA+R, rx: + 1 */
+    s_twi.result = ROBOT_I2C_BUSY;
+    if (!twi_stop_done()) TWCR = 0u;
+    twi_go(BIT(TWSTA));
+}
+
+/* Wait for the transfer to end, each step within TWI_STEP_CYCLES; a step that does not come:
+ * STOP, the TWI released, ROBOT_I2C_TIMEOUT.  Needs interrupts enabled (hal_init). */
+static int8_t twi_wait(void)
+{
+    uint16_t steps_left = s_twi.steps_left;
+    uint32_t since = hal_cycles();
+    int8_t result;
+    while ((result = s_twi.result) == ROBOT_I2C_BUSY) {
+        uint32_t now = hal_cycles();
+        if (s_twi.steps_left != steps_left) {
+            steps_left = s_twi.steps_left;
+            since = now;
+        } else if (now - since > TWI_STEP_CYCLES) {
+            robot_i2c_abort();
+            return ROBOT_I2C_TIMEOUT;
+        }
+    }
+    s_twi.result = ROBOT_I2C_OK;
+    return result;
+}
+
+void robot_i2c_init(void)
+{
+    TWCR = 0u;
+    PORTC |= (uint8_t)(BIT(PC4) | BIT(PC5));       /* weak pull-ups beside the bus's own */
+    TWSR = 0u;                                      /* prescaler 1 */
+    TWBR = (uint8_t)TWI_TWBR;
+    s_twi.result = ROBOT_I2C_OK;
+    TWCR = BIT(TWEN);
+}
+
+int8_t robot_i2c_write(uint8_t addr, const uint8_t *data, uint8_t len)
+{
+    if (s_twi.result == ROBOT_I2C_BUSY) return ROBOT_I2C_BUS;
+    twi_begin(addr, data, len, NULL, 0u);
+    return twi_wait();
+}
+
+int8_t robot_i2c_read_reg(uint8_t addr, uint8_t reg, uint8_t *data, uint8_t len)
+{
+    int8_t result = robot_i2c_start_read(addr, reg, data, len);
+    return result == ROBOT_I2C_OK ? twi_wait() : result;
+}
+
+int8_t robot_i2c_start_read(uint8_t addr, uint8_t reg, uint8_t *data, uint8_t len)
+{
+    if (s_twi.result == ROBOT_I2C_BUSY || len == 0u || len > TWI_READ_MAX) return ROBOT_I2C_BUS;
+    s_twi.reg = reg;
+    s_twi.started = hal_cycles();
+    twi_begin(addr, &s_twi.reg, 1u, data, len);
+    return ROBOT_I2C_OK;
+}
+
+int8_t robot_i2c_poll(void)
+{
+    int8_t result = s_twi.result;
+    if (result == ROBOT_I2C_BUSY) {
+        if ((uint32_t)(hal_cycles() - s_twi.started) <= TWI_ASYNC_CYCLES) return ROBOT_I2C_BUSY;
+        robot_i2c_abort();
+        return ROBOT_I2C_TIMEOUT;
+    }
+    s_twi.result = ROBOT_I2C_OK;
+    return result;
+}
+
+/* A STOP (the interrupt off, so the transfer takes no further step), then the TWI off: SDA and
+ * SCL are port inputs again (pull-ups) and the TWI's state machine is reset; the next transfer
+ * switches it back on. */
+void robot_i2c_abort(void)
+{
+    uint8_t sreg = board_lock();
+    TWCR = (uint8_t)(BIT(TWINT) | BIT(TWEN) | BIT(TWSTO));
+    s_twi.result = ROBOT_I2C_OK;
+    board_unlock(sreg);
+    (void)twi_stop_done();
+    TWCR = 0u;
+}
+
+/* ==== ADC ============================================================================ */
+
+#define ADC_INPUTS 8u
+#define ADC_MUX_AVCC BIT(REFS0)
+#define ADC_CONVERT (uint8_t)(BIT(ADEN) | BIT(ADSC) | BIT(ADIE) | BIT(ADPS2) | BIT(ADPS1) | BIT(ADPS0))
+#define ADC_DIGITAL_PINS 0x0Fu        /* A0..A3 lose their digital input; A4/A5 are the TWI's */
+
+static volatile uint16_t s_adc_counts[ADC_INPUTS];  /* the latest conversion of each input */
+static volatile uint8_t s_adc_new[ADC_INPUTS];      /* conversions since robot_adc_latest, <= 255 */
+static volatile uint8_t s_adc_following[ADC_INPUTS];/* the input converted after input k */
+static volatile uint8_t s_adc_input;                /* the input being converted */
+
+ISR(ADC_vect)
+{
+    uint8_t input = s_adc_input;
+    s_adc_counts[input] = ADC;
+    if (s_adc_new[input] != 255u) s_adc_new[input]++;
+    input = s_adc_following[input];
+    s_adc_input = input;
+    ADMUX = (uint8_t)(ADC_MUX_AVCC | input);
+    ADCSRA = ADC_CONVERT;
+}
+
+void robot_adc_start(uint8_t channel_mask)
+{
+    uint8_t k, next, first = ADC_INPUTS;
+    ADCSRA = 0u;                                    /* off: a running conversion ends, no interrupt */
+    for (k = 0u; k < ADC_INPUTS; k++) {
+        s_adc_counts[k] = 0u;
+        s_adc_new[k] = 0u;
+        if (!(channel_mask & BIT(k))) continue;
+        if (first == ADC_INPUTS) first = k;
+        next = k;
+        do {
+            next = (uint8_t)((next + 1u) & (ADC_INPUTS - 1u));
+        } while (!(channel_mask & BIT(next)));
+        s_adc_following[k] = next;
+    }
+    if (first == ADC_INPUTS) return;                /* no channel: the ADC stays off */
+    DIDR0 = (uint8_t)(channel_mask & ADC_DIGITAL_PINS);
+    s_adc_input = first;
+    ADMUX = (uint8_t)(ADC_MUX_AVCC | first);
+    ADCSRA = (uint8_t)(ADC_CONVERT | BIT(ADIF));    /* ADIF written 1: a stale flag cleared */
+}
+
+uint8_t robot_adc_latest(uint8_t ch, uint16_t *counts)
+{
+    uint8_t fresh, sreg;
+    if (ch >= ADC_INPUTS) {
+        *counts = 0u;
+        return 0u;
+    }
+    sreg = board_lock();
+    *counts = s_adc_counts[ch];
+    fresh = s_adc_new[ch];
+    s_adc_new[ch] = 0u;
+    board_unlock(sreg);
+    return fresh;
+}
+
+/* ==== reset cause and watchdog ======================================================== */
+
+static uint8_t s_reset_flags BOARD_NOINIT;
+
+void robot_board_save_reset_flags(void) BOARD_EARLY_INIT;
+void robot_board_save_reset_flags(void)
+{
+    s_reset_flags = MCUSR;
+    MCUSR = 0u;                                     /* WDRF first: while it is set WDE stays on */
+    wdt_disable();
+}
+
+uint8_t robot_reset_cause(void)
+{
+    uint8_t cause = 0u;
+    if (s_reset_flags & BIT(PORF)) cause |= ROBOT_RESET_POWER;
+    if (s_reset_flags & BIT(EXTRF)) cause |= ROBOT_RESET_EXTERNAL;
+    if (s_reset_flags & BIT(BORF)) cause |= ROBOT_RESET_BROWNOUT;
+    if (s_reset_flags & BIT(WDRF)) cause |= ROBOT_RESET_WATCHDOG;
+    return cause;
+}
+
+void robot_watchdog_start(void)
+{
+    wdt_enable(WDTO_30MS);                          /* system-reset mode; the timed sequence in asm */
+}
+
+void robot_watchdog_kick(void)
+{
+    wdt_reset();
+}
+
+/* ==== UART transmit ring ============================================================== */
+
+#define UART_RING 128u                /* power of two; head - tail (mod 256) counts the bytes queued */
+
+static volatile uint8_t s_tx_ring[UART_RING];
+static volatile uint8_t s_tx_head;    /* bytes queued, mod 256 (main loop) */
+static volatile uint8_t s_tx_tail;    /* bytes handed to UDR0, mod 256 (the interrupt) */
+
+ISR(USART_UDRE_vect)
+{
+    uint8_t tail = s_tx_tail;
+    if (tail != s_tx_head) {
+        UDR0 = s_tx_ring[tail & (UART_RING - 1u)];
+        tail++;
+        s_tx_tail = tail;
+    }
+    if (tail == s_tx_head) UCSR0B &= (uint8_t)~BIT(UDRIE0);    /* empty: no more interrupts */
+}
+
+uint16_t robot_uart_free(void)
+{
+    return (uint16_t)(UART_RING - (uint8_t)(s_tx_head - s_tx_tail));
+}
+
+void robot_uart_put(uint8_t byte)
+{
+    uint8_t head = s_tx_head, sreg;
+    if ((uint8_t)(head - s_tx_tail) >= UART_RING) return;      /* full: dropped */
+    s_tx_ring[head & (UART_RING - 1u)] = byte;
+    s_tx_head = (uint8_t)(head + 1u);
+    sreg = board_lock();                            /* UCSR0B is shared with the RX interrupt */
+    UCSR0B |= BIT(UDRIE0);
+    board_unlock(sreg);
+}

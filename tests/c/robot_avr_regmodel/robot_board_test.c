@@ -1,0 +1,824 @@
+/*
+ * Host tests of the ATmega328P robot board layer (robot_board_atmega328p.c, compiled
+ * unchanged against the stand-in avr headers) on the register model (regmodel.h).
+ *
+ *   robot_board_test             every test
+ *   robot_board_test NAME...     the named tests
+ *   robot_board_test --list      the test names
+ *
+ * Each test prints "ok NAME" or one "FAIL NAME: line N: ..." per failed check; the exit
+ * status is 1 if any check failed.  Run by tests/test_robot_avr_board.py.
+ */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define REGMODEL_ADDRESSES              /* a register's name is its address (regmodel_peek) */
+#include <avr/io.h>
+
+#include "regmodel.h"
+#include "robot_hal.h"
+
+#define TICKS_PER_MS 16000u
+#define BIT(n) ((uint8_t)(1u << (n)))
+
+#define HAL_CYCLES_COST 40u              /* cycles a hal_cycles() call takes on the AVR, about */
+
+static const char *s_test;
+static int s_failed;
+
+/* The board's only other dependency: hal_cycles, the CPU cycles (the model's clock).  A call
+ * takes time (its TCNT1 and TIFR1 accesses and arithmetic), in which interrupts are taken. */
+uint32_t hal_cycles(void)
+{
+    regmodel_run(HAL_CYCLES_COST);
+    return regmodel_now();
+}
+
+void regmodel_hung(void)
+{
+    printf("FAIL %s: the model's clock passed %lu cycles: a wait without end\n", s_test,
+           (unsigned long)REGMODEL_CLOCK_LIMIT);
+    exit(1);
+}
+
+static void check(int ok, int line, const char *fmt, ...)
+{
+    va_list ap;
+    if (ok) return;
+    s_failed = 1;
+    printf("FAIL %s: line %d: ", s_test, line);
+    va_start(ap, fmt);
+    vprintf(fmt, ap);
+    va_end(ap);
+    printf("\n");
+}
+
+#define CHECK(cond, ...) check((cond) != 0, __LINE__, __VA_ARGS__)
+
+/* The state after reset and hal_init: Timer1 clk/1 with its overflow interrupt, USART0 on. */
+static void boot(void)
+{
+    regmodel_reset();
+    regmodel_poke(TCCR1B, BIT(CS10));
+    regmodel_poke(TIMSK1, BIT(TOIE1));
+    regmodel_poke(UCSR0A, (uint8_t)(regmodel_peek(UCSR0A) | BIT(U2X0)));
+    regmodel_poke(UCSR0B, (uint8_t)(BIT(RXEN0) | BIT(TXEN0) | BIT(RXCIE0)));
+    regmodel_poke(SREG, 0x80u);
+}
+
+/* Run until channel ch has pulsed `pulses` times in all (bounded). */
+static void run_to_pulses(uint8_t ch, uint32_t pulses, uint32_t max_ticks)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[ch];
+    uint32_t t0 = regmodel_now();
+    while (c->pulses < pulses && regmodel_now() - t0 < max_ticks) regmodel_run(1u);
+}
+
+/* Every interval between the logged rises from index `from` is `interval`. */
+static void check_intervals(uint8_t ch, uint32_t from, uint32_t interval, int line)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[ch];
+    uint32_t k;
+    for (k = from + 1u; k < c->n; k++) {
+        check(c->rise[k] - c->rise[k - 1u] == interval, line, "ch %u: rise %lu after %lu cycles, not %lu",
+              (unsigned)ch, (unsigned long)k, (unsigned long)(c->rise[k] - c->rise[k - 1u]), (unsigned long)interval);
+    }
+}
+
+/* ==== steppers ==== */
+
+static void test_stepper_init(void)
+{
+    const regmodel_pins_t *p = regmodel_pins();
+    uint8_t pins = (uint8_t)(BIT(PD2) | BIT(PD3) | BIT(PD5) | BIT(PD6));
+    boot();
+    robot_stepper_init();
+    regmodel_sync();
+    CHECK((regmodel_peek(DDRD) & pins) == pins, "STEP/DIR not outputs: DDRD %02X", regmodel_peek(DDRD));
+    CHECK(!(regmodel_peek(PORTD) & (BIT(PD2) | BIT(PD3))), "a STEP pin high after init");
+    CHECK(p->ch[0].dir_level == 1u && p->ch[1].dir_level == 0u, "DIR not forwards (left high, right low)");
+    CHECK(regmodel_peek(DDRB) & BIT(PB0), "EN not an output");
+    CHECK(regmodel_peek(PORTB) & BIT(PB0), "EN low (drivers enabled) after init");
+    CHECK(p->en_low_edges == 0u, "EN went low during init (%lu times)", (unsigned long)p->en_low_edges);
+    CHECK(regmodel_peek(TIMSK1) == BIT(TOIE1), "TIMSK1 %02X: compare interrupts on, or hal_init's overflow lost",
+          regmodel_peek(TIMSK1));
+    regmodel_run(300000u);
+    CHECK(p->ch[0].pulses == 0u && p->ch[1].pulses == 0u, "pulses without a command");
+    CHECK(robot_stepper_position(0) == 0 && robot_stepper_position(1) == 0, "positions not zero");
+}
+
+static void test_stepper_enable(void)
+{
+    const regmodel_pins_t *p = regmodel_pins();
+    boot();
+    robot_stepper_init();
+    robot_stepper_enable(1u);
+    regmodel_sync();
+    CHECK(p->en_low == 1u, "enable(1) did not drive EN low");
+    robot_stepper_enable(0u);
+    regmodel_sync();
+    CHECK(p->en_low == 0u, "enable(0) left EN low");
+    CHECK(regmodel_peek(PORTB) & BIT(PB0), "enable(0): PB0 not high");
+    robot_stepper_enable(1u);
+    regmodel_sync();
+    CHECK(p->en_low == 1u && p->en_low_edges == 2u, "EN low edges %lu, not 2", (unsigned long)p->en_low_edges);
+}
+
+static void test_stepper_forward_left(void)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    uint32_t t0, k;
+    boot();
+    robot_stepper_init();
+    robot_stepper_enable(1u);
+    t0 = regmodel_now();
+    robot_stepper_command(0u, 4000u, 0u);
+    regmodel_run(100u * 4000u + 2000u);
+    CHECK(c->pulses == 100u, "%lu pulses in 100.5 intervals, not 100", (unsigned long)c->pulses);
+    CHECK(c->n > 0u && c->rise[0] - t0 >= 4000u && c->rise[0] - t0 < 4000u + 64u,
+          "first pulse %lu cycles after the command, not one interval", (unsigned long)(c->rise[0] - t0));
+    check_intervals(0u, 0u, 4000u, __LINE__);
+    for (k = 0u; k < c->n; k++) {
+        CHECK(c->dir_high[k] == 1u, "pulse %lu: DIR low (left forwards is high)", (unsigned long)k);
+        CHECK(c->enabled[k] == 1u, "pulse %lu with the drivers disabled", (unsigned long)k);
+    }
+    CHECK(c->min_width >= 32u, "STEP high %lu cycles, below 2 us", (unsigned long)c->min_width);
+    CHECK(robot_stepper_position(0) == (int32_t)c->pulses, "position %ld, pulses %lu",
+          (long)robot_stepper_position(0), (unsigned long)c->pulses);
+    CHECK(regmodel_pins()->ch[1].pulses == 0u && robot_stepper_position(1) == 0, "the right channel pulsed");
+}
+
+static void test_stepper_reverse_right(void)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[1];
+    uint32_t k;
+    boot();
+    robot_stepper_init();
+    robot_stepper_command(1u, 3000u, 1u);
+    regmodel_run(50u * 3000u + 1000u);
+    CHECK(c->pulses == 50u, "%lu pulses, not 50", (unsigned long)c->pulses);
+    check_intervals(1u, 0u, 3000u, __LINE__);
+    for (k = 0u; k < c->n; k++) {
+        CHECK(c->dir_high[k] == 1u, "pulse %lu: DIR low (the mirrored right motor backwards is high)",
+              (unsigned long)k);
+    }
+    CHECK(c->min_width >= 32u, "STEP high %lu cycles, below 2 us", (unsigned long)c->min_width);
+    CHECK(robot_stepper_position(1) == -(int32_t)c->pulses, "position %ld, pulses %lu",
+          (long)robot_stepper_position(1), (unsigned long)c->pulses);
+    CHECK(regmodel_pins()->ch[0].pulses == 0u, "the left channel pulsed");
+}
+
+/* Intervals around and beyond the 16-bit counter, and one raised to the minimum. */
+static void test_stepper_intervals(void)
+{
+    static const uint32_t asked[] = {1600u, 4000u, 65535u, 65536u, 65537u, 70000u, 131072u, 200000u, 100u};
+    size_t i;
+    for (i = 0u; i < sizeof asked / sizeof asked[0]; i++) {
+        const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+        uint32_t want = asked[i] < ROBOT_STEP_MIN_TICKS ? ROBOT_STEP_MIN_TICKS : asked[i];
+        uint32_t t0;
+        boot();
+        robot_stepper_init();
+        t0 = regmodel_now();
+        robot_stepper_command(0u, asked[i], 0u);
+        regmodel_run(5u * want + want / 2u);
+        CHECK(c->pulses == 5u, "interval %lu: %lu pulses in 5.5 intervals", (unsigned long)asked[i],
+              (unsigned long)c->pulses);
+        CHECK(c->n > 0u && c->rise[0] - t0 >= want && c->rise[0] - t0 < want + 64u,
+              "interval %lu: first pulse after %lu cycles", (unsigned long)asked[i], (unsigned long)(c->rise[0] - t0));
+        check_intervals(0u, 0u, want, __LINE__);
+    }
+}
+
+/* A new interval and direction while running: the next pulse keeps the old schedule and
+ * direction, DIR changes right after it, the pulses after it follow the new command. */
+static void test_stepper_change_at_pulse(void)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    uint32_t boundary, k, dir_changes;
+    boot();
+    robot_stepper_init();
+    robot_stepper_command(0u, 5000u, 0u);
+    run_to_pulses(0u, 3u, 100000u);
+    regmodel_run(2000u);
+    dir_changes = c->dir_changes;
+    robot_stepper_command(0u, 9000u, 1u);
+    regmodel_sync();
+    CHECK(c->dir_changes == dir_changes, "DIR changed at the command, not at a pulse");
+    run_to_pulses(0u, 8u, 100000u);
+    regmodel_run(100u);
+    CHECK(c->n == 8u, "%lu pulses", (unsigned long)c->n);
+    if (c->n < 8u) return;
+    boundary = 3u;                                  /* the 4th pulse: the old schedule, the old direction */
+    for (k = 1u; k <= boundary; k++) {
+        CHECK(c->rise[k] - c->rise[k - 1u] == 5000u, "pulse %lu at +%lu, not +5000", (unsigned long)k,
+              (unsigned long)(c->rise[k] - c->rise[k - 1u]));
+        CHECK(c->dir_high[k] == 1u, "pulse %lu (up to the one after the command) reversed", (unsigned long)k);
+    }
+    for (k = boundary + 1u; k < c->n; k++) {
+        CHECK(c->rise[k] - c->rise[k - 1u] == 9000u, "pulse %lu at +%lu, not +9000", (unsigned long)k,
+              (unsigned long)(c->rise[k] - c->rise[k - 1u]));
+        CHECK(c->dir_high[k] == 0u, "pulse %lu not reversed", (unsigned long)k);
+    }
+    CHECK(c->dir_changes == dir_changes + 1u, "DIR changed %lu times", (unsigned long)(c->dir_changes - dir_changes));
+    CHECK(c->last_dir_change > c->rise[boundary] && c->last_dir_change < c->rise[boundary] + 200u,
+          "DIR changed %ld cycles after the boundary pulse", (long)(int32_t)(c->last_dir_change - c->rise[boundary]));
+    CHECK(c->dir_while_high == 0u, "DIR changed while STEP was high");
+    CHECK(c->rise[boundary + 1u] - c->last_dir_change >= 9000u - 200u,
+          "DIR set up only %lu cycles before the first reversed pulse",
+          (unsigned long)(c->rise[boundary + 1u] - c->last_dir_change));
+    CHECK(robot_stepper_position(0) == 0, "position %ld, not 4 forwards - 4 backwards",
+          (long)robot_stepper_position(0));
+}
+
+static void test_stepper_stop(void)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    uint32_t pulses, t1;
+    boot();
+    robot_stepper_init();
+    robot_stepper_command(0u, 4000u, 1u);
+    run_to_pulses(0u, 5u, 100000u);
+    regmodel_run(1000u);
+    robot_stepper_command(0u, 0u, 0u);
+    pulses = c->pulses;
+    regmodel_run(300000u);
+    CHECK(c->pulses == pulses, "%lu pulses after the stop", (unsigned long)(c->pulses - pulses));
+    CHECK(robot_stepper_position(0) == -5, "position %ld, not -5", (long)robot_stepper_position(0));
+    CHECK(regmodel_peek(TIFR1) & BIT(TOV1), "test premise: no timer overflow pending");
+    t1 = regmodel_now();
+    robot_stepper_command(0u, 6000u, 0u);
+    CHECK(regmodel_peek(TIFR1) & BIT(TOV1), "the restart cleared TOV1 (hal_cycles' overflow flag)");
+    regmodel_run(3u * 6000u + 100u);
+    CHECK(c->pulses == pulses + 3u, "%lu pulses after the restart, not 3", (unsigned long)(c->pulses - pulses));
+    CHECK(c->n > pulses && c->rise[pulses] - t1 >= 6000u && c->rise[pulses] - t1 < 6000u + 64u,
+          "restarted: first pulse %lu cycles after the command", (unsigned long)(c->rise[pulses] - t1));
+    CHECK(c->dir_while_high == 0u && c->min_dir_setup >= 4000u - 64u, "DIR set up %lu cycles before a pulse",
+          (unsigned long)c->min_dir_setup);
+    CHECK(c->rise[pulses] - c->last_dir_change >= 6000u - 64u, "restarted forwards: DIR set up %lu cycles before",
+          (unsigned long)(c->rise[pulses] - c->last_dir_change));
+    CHECK(robot_stepper_position(0) == -2, "position %ld, not -5 + 3", (long)robot_stepper_position(0));
+}
+
+static void test_stepper_both_channels(void)
+{
+    const regmodel_pins_t *p = regmodel_pins();
+    uint32_t k, ticks = 50u * TICKS_PER_MS;
+    boot();
+    robot_stepper_init();
+    robot_stepper_enable(1u);
+    robot_stepper_command(0u, 1600u, 0u);
+    robot_stepper_command(1u, 2300u, 0u);
+    regmodel_run(ticks);
+    CHECK(p->ch[0].pulses == ticks / 1600u || p->ch[0].pulses + 1u == ticks / 1600u, "left: %lu pulses",
+          (unsigned long)p->ch[0].pulses);
+    CHECK(p->ch[1].pulses == ticks / 2300u || p->ch[1].pulses + 1u == ticks / 2300u, "right: %lu pulses",
+          (unsigned long)p->ch[1].pulses);
+    for (k = 1u; k < p->ch[1].n; k++) {          /* the left interrupt may delay the right one */
+        uint32_t d = p->ch[1].rise[k] - p->ch[1].rise[k - 1u];
+        CHECK(d + 300u >= 2300u && d <= 2300u + 300u, "right: an interval of %lu", (unsigned long)d);
+    }
+    for (k = 0u; k < p->ch[1].n; k++) CHECK(p->ch[1].dir_high[k] == 0u, "right forwards with DIR high");
+    CHECK(robot_stepper_position(0) == (int32_t)p->ch[0].pulses, "left position");
+    CHECK(robot_stepper_position(1) == (int32_t)p->ch[1].pulses, "right position (forwards: +)");
+    CHECK(p->ch[0].min_width >= 32u && p->ch[1].min_width >= 32u, "a pulse below 2 us");
+}
+
+/* Timer1's TEMP byte: the main loop reads TCNT1L, the compare interrupt runs (in the next
+ * 256-cycle block), the main loop reads TCNT1H: the high byte latched by its own read. */
+static void test_stepper_timer_temp(void)
+{
+    uint8_t latched, high;
+    uint32_t read_at, compa;
+    boot();
+    robot_stepper_init();
+    while ((regmodel_now() & 0xFFu) != 0xFEu) regmodel_run(1u);
+    robot_stepper_command(0u, 0x1000u, 0u);         /* compare matches early in a 256-cycle block */
+    while ((uint16_t)(regmodel_peek16(OCR1A) - (uint16_t)regmodel_now()) != 12u) regmodel_run(1u);
+    compa = regmodel_pins()->compa_isr;
+    (void)*regmodel_io8(TCNT1L);                    /* an access of the main loop */
+    read_at = regmodel_now();
+    latched = regmodel_peek(TCNT1H);
+    regmodel_run(60u);
+    CHECK(regmodel_pins()->compa_isr == compa + 1u, "the compare interrupt did not run in between");
+    CHECK((regmodel_now() >> 8) != (read_at >> 8), "test premise: the interrupt ran in the same 256-cycle block");
+    high = *regmodel_io8(TCNT1H);
+    CHECK(high == latched, "TCNT1H read %02X after the interrupt, latched %02X: TEMP not restored", high, latched);
+}
+
+/* ==== I2C ==== */
+
+static void i2c_boot(void)
+{
+    regmodel_twi_t *t;
+    int k;
+    boot();
+    robot_i2c_init();
+    t = regmodel_twi();
+    t->regs[0x75] = 0x68u;
+    for (k = 0; k < 14; k++) t->regs[0x3B + k] = (uint8_t)(0xA0 + 7 * k);
+}
+
+static void test_i2c_init(void)
+{
+    uint32_t scl;
+    i2c_boot();
+    scl = 16000000u / (16u + 2u * regmodel_peek(TWBR) * (1u << (2u * (regmodel_peek(TWSR) & 3u))));
+    CHECK(scl == 400000u, "SCL %lu Hz", (unsigned long)scl);
+    CHECK(regmodel_peek(TWCR) & BIT(TWEN), "TWI not enabled");
+    CHECK((regmodel_peek(PORTC) & 0x30u) == 0x30u, "no pull-ups on SDA/SCL");
+}
+
+static void test_i2c_who_am_i(void)
+{
+    const regmodel_twi_t *t;
+    uint8_t id = 0u;
+    int8_t r;
+    i2c_boot();
+    t = regmodel_twi();
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    regmodel_run(200u);
+    CHECK(r == ROBOT_I2C_OK, "read_reg returned %d", r);
+    CHECK(id == 0x68u, "WHO_AM_I %02X", id);
+    CHECK(t->starts == 1u && t->repeated_starts == 1u && t->stops == 1u, "START %lu, repeated %lu, STOP %lu",
+          (unsigned long)t->starts, (unsigned long)t->repeated_starts, (unsigned long)t->stops);
+    CHECK(t->addr_acks == 2u && t->written == 1u, "address ACKs %lu, bytes written %lu",
+          (unsigned long)t->addr_acks, (unsigned long)t->written);
+    CHECK(t->read_nacked == 1u && t->read_acked == 0u, "the only byte ACKed");
+    CHECK(t->owner == 0u, "the bus not released");
+    CHECK(t->isr_calls == 6u, "%lu TWI interrupts, not 6 (START, 2 addresses, register, repeated START, the byte)",
+          (unsigned long)t->isr_calls);
+}
+
+static void test_i2c_write(void)
+{
+    static const uint8_t bytes[] = {0x6Bu, 0x01u, 0x02u};
+    const regmodel_twi_t *t;
+    int8_t r;
+    i2c_boot();
+    t = regmodel_twi();
+    r = robot_i2c_write(0x68u, bytes, 3u);
+    regmodel_run(200u);
+    CHECK(r == ROBOT_I2C_OK, "write returned %d", r);
+    CHECK(t->regs[0x6B] == 0x01u && t->regs[0x6C] == 0x02u, "registers %02X %02X", t->regs[0x6B], t->regs[0x6C]);
+    CHECK(t->starts == 1u && t->repeated_starts == 0u && t->stops == 1u && t->written == 3u, "not one write");
+}
+
+static void check_burst(const uint8_t *data, int line)
+{
+    int k;
+    for (k = 0; k < 14; k++) {
+        check(data[k] == regmodel_twi()->regs[0x3B + k], line, "byte %d: %02X, not %02X", k, data[k],
+              regmodel_twi()->regs[0x3B + k]);
+    }
+}
+
+static void test_i2c_burst_blocking(void)
+{
+    const regmodel_twi_t *t;
+    uint8_t data[15];
+    int8_t r;
+    i2c_boot();
+    t = regmodel_twi();
+    memset(data, 0x55, sizeof data);
+    r = robot_i2c_read_reg(0x68u, 0x3Bu, data, 14u);
+    CHECK(r == ROBOT_I2C_OK, "read_reg returned %d", r);
+    check_burst(data, __LINE__);
+    CHECK(data[14] == 0x55u, "a byte written beyond the 14");
+    CHECK(t->read_acked == 13u && t->read_nacked == 1u, "ACKed %lu, NACKed %lu (13 and the last)",
+          (unsigned long)t->read_acked, (unsigned long)t->read_nacked);
+}
+
+static void test_i2c_burst_async(void)
+{
+    const regmodel_twi_t *t;
+    uint8_t data[15];
+    uint32_t t0, polls = 0u;
+    int8_t r;
+    i2c_boot();
+    t = regmodel_twi();
+    memset(data, 0x55, sizeof data);
+    t0 = regmodel_now();
+    r = robot_i2c_start_read(0x68u, 0x3Bu, data, 14u);
+    CHECK(r == ROBOT_I2C_OK, "start_read returned %d", r);
+    CHECK(regmodel_now() - t0 < 200u, "start_read took %lu cycles", (unsigned long)(regmodel_now() - t0));
+    CHECK(robot_i2c_poll() == ROBOT_I2C_BUSY, "not busy right after the start");
+    do {
+        regmodel_run(500u);
+        r = robot_i2c_poll();
+        polls++;
+    } while (r == ROBOT_I2C_BUSY && polls < 100u);
+    CHECK(r == ROBOT_I2C_OK, "poll returned %d", r);
+    check_burst(data, __LINE__);
+    CHECK(data[14] == 0x55u, "a byte written beyond the 14");
+    CHECK(t->isr_calls == 19u, "%lu TWI interrupts, not 19 (START, 2 addresses, register, repeated START, 14 bytes)",
+          (unsigned long)t->isr_calls);
+    CHECK(t->read_acked == 13u && t->read_nacked == 1u && t->stops == 1u, "not 13 ACKs, a NACK and a STOP");
+    CHECK(robot_i2c_poll() == ROBOT_I2C_OK, "a second poll not idle");
+    regmodel_run(200u);
+    CHECK(t->owner == 0u && t->starts == 1u, "the bus not released, or restarted");
+    r = robot_i2c_read_reg(0x68u, 0x75u, data, 1u);
+    CHECK(r == ROBOT_I2C_OK && data[0] == 0x68u, "a blocking read afterwards: %d", r);
+}
+
+static void test_i2c_nack(void)
+{
+    static const uint8_t bytes[] = {0x6Bu, 0x00u};
+    const regmodel_twi_t *t;
+    uint8_t data[2] = {0u, 0u};
+    int8_t r;
+    int polls = 0;
+    i2c_boot();
+    t = regmodel_twi();
+    r = robot_i2c_read_reg(0x50u, 0x75u, data, 1u);
+    regmodel_run(200u);
+    CHECK(r == ROBOT_I2C_NACK, "read_reg of an absent device returned %d", r);
+    CHECK(t->addr_nacks == 1u && t->stops == 1u && t->owner == 0u, "no STOP after the NACK");
+    r = robot_i2c_write(0x50u, bytes, 2u);
+    CHECK(r == ROBOT_I2C_NACK, "write to an absent device returned %d", r);
+    CHECK(robot_i2c_start_read(0x50u, 0x3Bu, data, 2u) == ROBOT_I2C_OK, "start_read refused");
+    do {
+        regmodel_run(500u);
+        r = robot_i2c_poll();
+    } while (r == ROBOT_I2C_BUSY && ++polls < 100);
+    CHECK(r == ROBOT_I2C_NACK, "the interrupt-driven read of an absent device ended %d", r);
+    regmodel_run(200u);
+    CHECK(t->addr_nacks == 3u && t->stops == 3u && t->owner == 0u, "NACKs %lu STOPs %lu",
+          (unsigned long)t->addr_nacks, (unsigned long)t->stops);
+    r = robot_i2c_read_reg(0x68u, 0x75u, data, 1u);
+    CHECK(r == ROBOT_I2C_OK && data[0] == 0x68u, "the device afterwards: %d", r);
+}
+
+static void test_i2c_timeout_blocking(void)
+{
+    regmodel_twi_t *t;
+    uint8_t id = 0u;
+    uint32_t t0, took;
+    int8_t r;
+    i2c_boot();
+    t = regmodel_twi();
+    t->stuck = 1u;
+    t0 = regmodel_now();
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    took = regmodel_now() - t0;
+    regmodel_sync();
+    CHECK(r == ROBOT_I2C_TIMEOUT, "read_reg on a stuck bus returned %d", r);
+    CHECK(took > TICKS_PER_MS && took < TICKS_PER_MS + 1000u, "the wait took %lu cycles, not ~1 ms",
+          (unsigned long)took);
+    CHECK(t->releases == 1u && !(regmodel_peek(TWCR) & BIT(TWEN)), "the TWI not released (TWEN off)");
+    r = robot_i2c_write(0x68u, &id, 1u);
+    CHECK(r == ROBOT_I2C_TIMEOUT, "write on a stuck bus returned %d", r);
+    t->stuck = 0u;
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    CHECK(r == ROBOT_I2C_OK && id == 0x68u, "after the bus came free: %d, %02X", r, id);
+}
+
+static void test_i2c_timeout_async(void)
+{
+    regmodel_twi_t *t;
+    uint8_t data[14];
+    uint32_t t0, elapsed = 0u;
+    int8_t r;
+    i2c_boot();
+    t = regmodel_twi();
+    t->stuck = 1u;
+    t0 = regmodel_now();
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, data, 14u) == ROBOT_I2C_OK, "start_read refused");
+    do {
+        regmodel_run(1000u);
+        elapsed = regmodel_now() - t0;
+        r = robot_i2c_poll();
+    } while (r == ROBOT_I2C_BUSY && elapsed < 10u * TICKS_PER_MS);
+    regmodel_sync();
+    CHECK(r == ROBOT_I2C_TIMEOUT, "poll returned %d after %lu cycles", r, (unsigned long)elapsed);
+    CHECK(elapsed > 2u * TICKS_PER_MS && elapsed <= 2u * TICKS_PER_MS + 2000u, "timed out after %lu cycles, not ~2 ms",
+          (unsigned long)elapsed);
+    CHECK(t->releases == 1u, "the TWI not released");
+    CHECK(robot_i2c_poll() == ROBOT_I2C_OK, "not idle after the timeout");
+    t->stuck = 0u;
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, data, 14u) == ROBOT_I2C_OK, "start_read refused afterwards");
+    regmodel_run(2u * TICKS_PER_MS);
+    r = robot_i2c_poll();
+    CHECK(r == ROBOT_I2C_OK, "the read after the bus came free: %d", r);
+    check_burst(data, __LINE__);
+}
+
+static void test_i2c_busy_refused(void)
+{
+    uint8_t data[14], other[2];
+    int8_t r;
+    int polls = 0;
+    i2c_boot();
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, data, 14u) == ROBOT_I2C_OK, "start_read refused");
+    CHECK(robot_i2c_start_read(0x68u, 0x75u, other, 1u) == ROBOT_I2C_BUS, "a second start_read accepted");
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, other, 1u) == ROBOT_I2C_BUS, "read_reg during a transfer accepted");
+    CHECK(robot_i2c_write(0x68u, other, 1u) == ROBOT_I2C_BUS, "write during a transfer accepted");
+    do {
+        regmodel_run(500u);
+        r = robot_i2c_poll();
+    } while (r == ROBOT_I2C_BUSY && ++polls < 100);
+    CHECK(r == ROBOT_I2C_OK, "the first transfer ended %d", r);
+    check_burst(data, __LINE__);
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, other, 0u) == ROBOT_I2C_BUS, "a 0-byte read accepted");
+    CHECK(robot_i2c_read_reg(0x68u, 0x75u, data, 33u) == ROBOT_I2C_BUS, "a 33-byte read accepted");
+    CHECK(regmodel_twi()->starts == 1u, "a refused transfer sent a START");
+}
+
+static void test_i2c_bus_errors(void)
+{
+    regmodel_twi_t *t;
+    uint8_t id = 0u, data[14];
+    int8_t r;
+    int polls = 0;
+    i2c_boot();
+    t = regmodel_twi();
+    t->lose_arbitration = 1u;
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    CHECK(r == ROBOT_I2C_BUS, "lost arbitration: %d", r);
+    t->bus_error = 1u;
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    CHECK(r == ROBOT_I2C_BUS, "bus error: %d", r);
+    t->repeats = 1u;                                /* a TWI that never moves on: steps bounded */
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    CHECK(r == ROBOT_I2C_BUS, "a TWI repeating its status: %d", r);
+    t->repeats = 0u;
+    regmodel_run(200u);
+    t->lose_arbitration = 1u;
+    CHECK(robot_i2c_start_read(0x68u, 0x3Bu, data, 14u) == ROBOT_I2C_OK, "start_read refused");
+    do {
+        regmodel_run(500u);
+        r = robot_i2c_poll();
+    } while (r == ROBOT_I2C_BUSY && ++polls < 100);
+    CHECK(r == ROBOT_I2C_BUS, "lost arbitration, interrupt driven: %d", r);
+    regmodel_run(200u);
+    r = robot_i2c_read_reg(0x68u, 0x75u, &id, 1u);
+    CHECK(r == ROBOT_I2C_OK && id == 0x68u, "afterwards: %d", r);
+}
+
+/* ==== ADC ==== */
+
+/* Run until the ADC has converted `n` times in all (bounded: each conversion also waits for the
+ * interrupt that starts the next). */
+static void run_to_conversions(uint32_t n)
+{
+    uint32_t t0 = regmodel_now();
+    while (regmodel_adc()->n < n && regmodel_now() - t0 < (n + 2u) * 2u * 13u * 128u) regmodel_run(1u);
+}
+
+static void adc_boot(void)
+{
+    regmodel_adc_t *a;
+    boot();
+    a = regmodel_adc();
+    a->value[0] = 100u;
+    a->value[1] = 150u;
+    a->value[2] = 200u;
+    a->value[5] = 500u;
+}
+
+static void test_adc_round_robin(void)
+{
+    static const uint8_t order[3] = {0u, 2u, 5u};
+    const regmodel_adc_t *a;
+    uint32_t k, n[8] = {0};
+    uint16_t counts = 0u, last[8] = {0};
+    uint8_t fresh;
+    boot();
+    adc_boot();
+    a = regmodel_adc();
+    robot_adc_start(0x25u);
+    CHECK(regmodel_peek(DIDR0) == 0x05u, "DIDR0 %02X (A0, A2: digital inputs off)", regmodel_peek(DIDR0));
+    run_to_conversions(30u);
+    CHECK(a->n == 30u, "%lu conversions, not 30", (unsigned long)a->n);
+    for (k = 0u; k < a->n && k < REGMODEL_LOG; k++) {
+        uint8_t ch = a->channel[k];
+        CHECK(ch == order[k % 3u], "conversion %lu of input %u, not %u", (unsigned long)k, ch, order[k % 3u]);
+        CHECK((a->admux[k] & 0xF0u) == 0x40u, "conversion %lu: ADMUX %02X (REFS = AVcc, ADLAR 0)",
+              (unsigned long)k, a->admux[k]);
+        CHECK((a->adcsra[k] & 0x0Fu) == 0x0Fu, "conversion %lu: ADCSRA %02X (ADIE, prescaler 128)",
+              (unsigned long)k, a->adcsra[k]);
+        CHECK(a->took[k] == (k == 0u ? 25u : 13u) * 128u, "conversion %lu took %lu cycles", (unsigned long)k,
+              (unsigned long)a->took[k]);
+        if (ch < 8u) {
+            n[ch]++;
+            last[ch] = a->result[k];
+        }
+    }
+    CHECK(a->isr_calls == a->n, "%lu ADC interrupts, %lu conversions", (unsigned long)a->isr_calls,
+          (unsigned long)a->n);
+    for (k = 0u; k < 8u; k++) {
+        fresh = robot_adc_latest((uint8_t)k, &counts);
+        CHECK(fresh == n[k], "input %lu: %u new, not %lu", (unsigned long)k, fresh, (unsigned long)n[k]);
+        CHECK(counts == last[k], "input %lu: %u, not the latest %u", (unsigned long)k, counts, last[k]);
+    }
+    CHECK(robot_adc_latest(0u, &counts) == 0u, "new conversions again without time");
+}
+
+static void test_adc_count_saturates(void)
+{
+    uint16_t counts = 0u;
+    uint8_t fresh;
+    boot();
+    adc_boot();
+    robot_adc_start(0x01u);
+    run_to_conversions(300u);
+    fresh = robot_adc_latest(0u, &counts);
+    CHECK(regmodel_adc()->n == 300u, "%lu conversions", (unsigned long)regmodel_adc()->n);
+    CHECK(fresh == 255u, "%u new after 300 conversions, not 255 (saturated)", fresh);
+    CHECK(counts == (uint16_t)(100u + 299u), "latest %u", counts);
+    CHECK(robot_adc_latest(0u, &counts) == 0u, "the count not cleared by the read");
+    run_to_conversions(303u);
+    fresh = robot_adc_latest(0u, &counts);
+    CHECK(fresh == 3u, "%u new after 3 more", fresh);
+    CHECK(robot_adc_latest(8u, &counts) == 0u && counts == 0u, "input 8 (none) answered");
+}
+
+static void test_adc_restart(void)
+{
+    const regmodel_adc_t *a;
+    uint16_t counts;
+    uint32_t before, k;
+    boot();
+    adc_boot();
+    a = regmodel_adc();
+    robot_adc_start(0x01u);
+    run_to_conversions(5u);
+    regmodel_run(500u);                             /* a conversion under way at the restart */
+    before = a->n;
+    robot_adc_start(0x02u);
+    CHECK(robot_adc_latest(0u, &counts) == 0u, "input 0's count kept across the restart");
+    run_to_conversions(before + 5u);
+    regmodel_run(100u);
+    CHECK(a->n == before + 5u, "%lu conversions after the restart", (unsigned long)(a->n - before));
+    for (k = before; k < a->n; k++) CHECK(a->channel[k] == 1u, "input %u converted after the restart", a->channel[k]);
+    CHECK(robot_adc_latest(1u, &counts) == 5u, "input 1: not 5 new");
+    robot_adc_start(0u);
+    before = a->n;
+    regmodel_run(10u * 13u * 128u);
+    CHECK(a->n == before && !(regmodel_peek(ADCSRA) & BIT(ADEN)), "the ADC not off with no channel");
+}
+
+/* ==== UART ==== */
+
+static void test_uart_order(void)
+{
+    const regmodel_uart_t *u = regmodel_uart();
+    uint32_t k;
+    boot();
+    CHECK(robot_uart_free() == 128u, "free %u when empty", robot_uart_free());
+    for (k = 0u; k < 100u; k++) robot_uart_put((uint8_t)(7u * k + 3u));
+    CHECK(robot_uart_free() >= 28u && robot_uart_free() < 128u, "free %u after 100 bytes", robot_uart_free());
+    regmodel_run(100u * REGMODEL_UART_TICKS + 1000u);
+    CHECK(u->n == 100u, "%lu bytes sent, not 100", (unsigned long)u->n);
+    for (k = 0u; k < u->n && k < 100u; k++) {
+        CHECK(u->sent[k] == (uint8_t)(7u * k + 3u), "byte %lu: %02X", (unsigned long)k, u->sent[k]);
+    }
+    CHECK(robot_uart_free() == 128u, "free %u after the drain", robot_uart_free());
+    CHECK(!(regmodel_peek(UCSR0B) & BIT(UDRIE0)), "UDRIE0 left on with the ring empty");
+    CHECK((regmodel_peek(UCSR0B) & (BIT(RXEN0) | BIT(TXEN0) | BIT(RXCIE0))) == (BIT(RXEN0) | BIT(TXEN0) | BIT(RXCIE0)),
+          "hal_init's USART bits lost: UCSR0B %02X", regmodel_peek(UCSR0B));
+    CHECK(u->isr_calls <= 101u, "%lu UDRE interrupts for 100 bytes", (unsigned long)u->isr_calls);
+}
+
+static void test_uart_full_drops(void)
+{
+    const regmodel_uart_t *u = regmodel_uart();
+    uint32_t k;
+    boot();
+    regmodel_poke(SREG, 0u);                        /* interrupts off: the ring fills */
+    for (k = 0u; k < 130u; k++) {
+        CHECK(robot_uart_free() == (k < 128u ? 128u - k : 0u), "free %u with %lu queued", robot_uart_free(),
+              (unsigned long)k);
+        robot_uart_put((uint8_t)k);
+    }
+    CHECK(robot_uart_free() == 0u, "free %u when full", robot_uart_free());
+    regmodel_poke(SREG, 0x80u);
+    regmodel_run(130u * REGMODEL_UART_TICKS + 1000u);
+    CHECK(u->n == 128u, "%lu bytes sent, not the 128 that fitted", (unsigned long)u->n);
+    for (k = 0u; k < u->n && k < 130u; k++) {
+        CHECK(u->sent[k] == (uint8_t)k, "byte %lu: %02X", (unsigned long)k, u->sent[k]);
+    }
+    CHECK(robot_uart_free() == 128u, "free %u after the drain", robot_uart_free());
+    robot_uart_put(0xEEu);
+    regmodel_run(1000u);
+    CHECK(u->n == 129u && u->sent[128] == 0xEEu, "a byte after the drain not sent");
+}
+
+/* ==== reset cause and watchdog ==== */
+
+static void test_reset_cause(void)
+{
+    static const struct { uint8_t mcusr, cause; } cases[] = {
+        {BIT(PORF), ROBOT_RESET_POWER},
+        {BIT(EXTRF), ROBOT_RESET_EXTERNAL},
+        {BIT(BORF), ROBOT_RESET_BROWNOUT},
+        {BIT(WDRF), ROBOT_RESET_WATCHDOG},
+        {(uint8_t)(BIT(WDRF) | BIT(EXTRF)), ROBOT_RESET_WATCHDOG | ROBOT_RESET_EXTERNAL},
+        {(uint8_t)(BIT(PORF) | BIT(BORF)), ROBOT_RESET_POWER | ROBOT_RESET_BROWNOUT},
+        {0u, 0u},
+    };
+    size_t i;
+    uint8_t first;
+    for (i = 0u; i < sizeof cases / sizeof cases[0]; i++) {
+        boot();
+        regmodel_poke(MCUSR, cases[i].mcusr);
+        if (cases[i].mcusr & BIT(WDRF)) {           /* a watchdog reset leaves the watchdog on */
+            regmodel_poke(WDTCSR, BIT(WDE));
+            regmodel_wdt()->on = 1u;
+        }
+        robot_board_save_reset_flags();
+        first = robot_reset_cause();
+        CHECK(first == cases[i].cause, "MCUSR %02X: cause %02X, not %02X", cases[i].mcusr, first, cases[i].cause);
+        CHECK(robot_reset_cause() == first, "MCUSR %02X: a second call differs", cases[i].mcusr);
+        CHECK(regmodel_peek(MCUSR) == 0u, "MCUSR %02X not cleared", regmodel_peek(MCUSR));
+        CHECK(!regmodel_wdt()->on && regmodel_peek(WDTCSR) == 0u, "MCUSR %02X: the watchdog left on",
+              cases[i].mcusr);
+        CHECK(regmodel_error() == 0, "MCUSR %02X: %s", cases[i].mcusr, regmodel_error());
+    }
+}
+
+static void test_watchdog(void)
+{
+    const regmodel_wdt_t *w = regmodel_wdt();
+    boot();
+    robot_watchdog_start();
+    CHECK(w->on && w->enables == 1u, "the watchdog not started");
+    CHECK(regmodel_peek(WDTCSR) == (uint8_t)(BIT(WDE) | BIT(WDP0)),
+          "WDTCSR %02X: not system reset mode (WDE, no WDIE) at 30 ms (WDP 0001)", regmodel_peek(WDTCSR));
+    robot_watchdog_kick();
+    robot_watchdog_kick();
+    robot_watchdog_kick();
+    regmodel_sync();
+    CHECK(w->kicks == 3u, "%lu kicks, not 3", (unsigned long)w->kicks);
+    CHECK(ROBOT_WATCHDOG_MS == 30u, "ROBOT_WATCHDOG_MS %u", ROBOT_WATCHDOG_MS);
+}
+
+/* ==== the runner ==== */
+
+static const struct { const char *name; void (*run)(void); } s_tests[] = {
+    {"stepper_init", test_stepper_init},
+    {"stepper_enable", test_stepper_enable},
+    {"stepper_forward_left", test_stepper_forward_left},
+    {"stepper_reverse_right", test_stepper_reverse_right},
+    {"stepper_intervals", test_stepper_intervals},
+    {"stepper_change_at_pulse", test_stepper_change_at_pulse},
+    {"stepper_stop", test_stepper_stop},
+    {"stepper_both_channels", test_stepper_both_channels},
+    {"stepper_timer_temp", test_stepper_timer_temp},
+    {"i2c_init", test_i2c_init},
+    {"i2c_who_am_i", test_i2c_who_am_i},
+    {"i2c_write", test_i2c_write},
+    {"i2c_burst_blocking", test_i2c_burst_blocking},
+    {"i2c_burst_async", test_i2c_burst_async},
+    {"i2c_nack", test_i2c_nack},
+    {"i2c_timeout_blocking", test_i2c_timeout_blocking},
+    {"i2c_timeout_async", test_i2c_timeout_async},
+    {"i2c_busy_refused", test_i2c_busy_refused},
+    {"i2c_bus_errors", test_i2c_bus_errors},
+    {"adc_round_robin", test_adc_round_robin},
+    {"adc_count_saturates", test_adc_count_saturates},
+    {"adc_restart", test_adc_restart},
+    {"uart_order", test_uart_order},
+    {"uart_full_drops", test_uart_full_drops},
+    {"reset_cause", test_reset_cause},
+    {"watchdog", test_watchdog},
+};
+
+#define TESTS (sizeof s_tests / sizeof s_tests[0])
+
+static int run(size_t i)
+{
+    s_test = s_tests[i].name;
+    s_failed = 0;
+    s_tests[i].run();
+    CHECK(regmodel_error() == 0, "the model saw: %s", regmodel_error());
+    if (!s_failed) printf("ok %s\n", s_test);
+    return s_failed;
+}
+
+int main(int argc, char **argv)
+{
+    size_t i;
+    int a, failed = 0;
+    if (argc == 2 && strcmp(argv[1], "--list") == 0) {
+        for (i = 0u; i < TESTS; i++) printf("%s\n", s_tests[i].name);
+        return 0;
+    }
+    if (argc == 1) {
+        for (i = 0u; i < TESTS; i++) failed |= run(i);
+        return failed;
+    }
+    for (a = 1; a < argc; a++) {
+        for (i = 0u; i < TESTS && strcmp(argv[a], s_tests[i].name) != 0; i++) {
+        }
+        if (i == TESTS) {
+            printf("FAIL %s: no such test\n", argv[a]);
+            failed = 1;
+        } else {
+            failed |= run(i);
+        }
+    }
+    return failed;
+}
