@@ -26,7 +26,7 @@ from .engine import ENGINES
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, output_directory, write_json
-from . import robustness
+from . import robot, robustness
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 from .sweep import DEFAULT_VARIANTS, VARIANTS, SweepOptions, SweepResult, parse_variants, parse_vary
 
@@ -289,14 +289,20 @@ _RANGE_ORIGINS = {"profiled": "the closed loop against the plant", "log": "the l
 
 def cmd_generate(args) -> int:
     options = _codegen_options(args)
-    generated = pipeline.generate(_load(args), Path(args.out), options)
+    config = _load(args)
+    if config.robot is not None:
+        config = robot.design_config(config)     # the robot's controller: designed at [robot] ts
+    generated = pipeline.generate(config, Path(args.out), options)
     plan, layout = generated.plan, generated.layout
     for ch in plan.channels:
         for f in ch.fls:
             print(f"FLS {f.label}: {counted(f.n_rules, 'rule')}, at most {f.max_active} evaluated per step "
                   f"({plan.fls_eval}), {counted(f.theta.count, 'consequent')}")
-    print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json "
+    robot_names = "".join(f", {name}" for name in robot.ROBOT_FILES) if generated.robot is not None else ""
+    print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json{robot_names} "
           f"({options.numeric} point, prefix {options.prefix}, learned-parameter image {layout['export_bytes']} bytes)")
+    if generated.robot is not None:
+        print(robot.report_line(generated.robot))
     origins = [o for o in _RANGE_ORIGINS if o in {row["origin"] for row in plan.report()}]
     if origins:
         sources = ", ".join(_RANGE_ORIGINS[o].format(log=plan.ranges.log) for o in origins)

@@ -8,8 +8,10 @@ readers of :mod:`codegen.validate`; the owners of a concept read its table:
 :func:`codegen.plants.read_disturbance` the disturbance,
 :func:`codegen.plants.read_noise` the measurement noise, a built-in model's
 ``param_schema`` its parameters, :mod:`codegen.plant_sources` a plant given as
-equations or Python. With a plant, each channel's order is the relative
-degree of its output (:func:`codegen.plant_model.channel_dynamics`). An unknown or invalid key raises
+equations or Python; :func:`read_robot` the optional ``[robot]`` of the patrol
+robot firmware (:class:`RobotConfig`, used by :mod:`codegen.robot`). With a
+plant, each channel's order is the relative degree of its output
+(:func:`codegen.plant_model.channel_dynamics`). An unknown or invalid key raises
 :class:`ConfigError` with the dotted key path from the root; :func:`load_config`
 adds the file, and the CLI prints both on one line and exits with status 2.
 """
@@ -20,7 +22,7 @@ import copy
 import math
 import re
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -33,8 +35,8 @@ from .plant_model import ChannelDynamics, PlantModel, PlantModelError, channel_d
 from .plants import PLANT_MODELS, Disturbance, Noise, read_disturbance, read_noise
 from .profile import signal_names
 from .reference import ConstantReference, Reference, read_reference
-from .validate import (Table, as_given, at_least, boolean, c_name, choice, is_real, non_negative, number,
-                       positive, range_pair, square_matrix, string, vector)
+from .validate import (Table, as_given, at_least, boolean, c_name, choice, integer, is_real, key_field,
+                       non_negative, number, positive, range_pair, read_fields, square_matrix, string, vector)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -173,6 +175,7 @@ class Config:
     channels: list[ChannelConfig]
     plant: PlantConfig | None          # None: no model (check, generate with --profile-from)
     raw: dict = field(repr=False, default_factory=dict)
+    robot: RobotConfig | None = None   # [robot]: the patrol robot firmware (codegen/robot.py); None: no robot
 
 
 # --------------------------------------------------------------------------
@@ -570,6 +573,280 @@ def _check_gain_signs(plant: PlantConfig, channels: list[ChannelConfig]) -> None
                                    f"{ch.output!r} and input {ch.input!r}, {given}")
 
 
+# --------------------------------------------------------------------------
+# The robot ([robot]): the patrol robot firmware's constants (codegen/robot.py) and the virtual robot's
+# physics (codegen/virtual_robot.py)
+# --------------------------------------------------------------------------
+
+GRAVITY = 9.80665                         # m/s^2: the MPU6050's g
+MEASUREMENTS = ("range", "odometry", "fused")     # the order of measure.h's MEASURE_* values
+ON_FAULT = ("stop", "disable")                    # ROBOT_ON_FAULT_STOP 0, ROBOT_ON_FAULT_DISABLE 1
+MICROSTEPS = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+ACCEL_RANGES_G = (2, 4, 8, 16)                    # MPU6050 ACCEL_CONFIG.AFS_SEL 0..3
+GYRO_RANGES_DPS = (250, 500, 1000, 2000)          # MPU6050 GYRO_CONFIG.FS_SEL 0..3
+IMU_AXES = ("x", "y", "z")
+MAX_CALIBRATION_POINTS = 32
+MAX_VOLTS = 5.0                                   # the AVR's ADC reference; the STM32's (3.3 V) is lower
+ROBOT_TS_RANGE = (1e-4, 1.0)                      # s: 100 us .. 1 s
+
+# The default rangefinder curve, (volts, metres): datasheet-like, not a calibration of any unit.
+# V = a / (L + c) + b through the typical values of Sharp's GP2Y0A02YK0F datasheet ("Electro-optical
+# characteristics": Vo = 0.4 V at L = 150 cm, a change of 2.05 V from 150 cm to 20 cm, so 2.45 V at
+# 20 cm) and an assumed 1.25 V at 50 cm for the middle of the curve's 1/L-like shape (a = 0.9132 V m,
+# c = 0.1508 m, b = -0.1532 V). Calibrate your own sensor and give its curve.
+SHARP_GP2Y0A02_CURVE = ((2.883, 0.15), (2.450, 0.20), (2.125, 0.25), (1.873, 0.30), (1.505, 0.40),
+                        (1.250, 0.50), (1.063, 0.60), (0.920, 0.70), (0.807, 0.80), (0.716, 0.90),
+                        (0.640, 1.00), (0.523, 1.20), (0.400, 1.50))
+
+
+def _int_choice(options: tuple[int, ...]) -> Callable[[Any, str], int]:
+    """An integer among ``options`` (a bool or a float is refused, even 2.0)."""
+    def read(value: Any, key: str) -> int:
+        value = integer(value, key)
+        if value not in options:
+            raise ConfigError(key, f"must be one of {', '.join(map(str, options))}, got {value}")
+        return value
+    return read
+
+
+def _robot_ts(value: Any, key: str) -> float:
+    """The robot's period: a whole number of microseconds (ROBOT_TS_US) in ROBOT_TS_RANGE."""
+    ts = positive(value, key)
+    low, high = ROBOT_TS_RANGE
+    if not low <= ts <= high:
+        raise ConfigError(key, f"must be in [{low:g}, {high:g}] s, got {ts:g}")
+    if abs(ts * 1e6 - round(ts * 1e6)) > 1e-6:
+        raise ConfigError(key, f"must be a whole number of microseconds (the firmware's period), got {ts:g} s")
+    return ts
+
+
+def _median(value: Any, key: str) -> int:
+    n = integer(value, key, 1, 7)                 # SHARP_MEDIAN_MAX (sharp.h)
+    if n % 2 == 0:
+        raise ConfigError(key, f"must be odd (a median of an odd count), got {n}")
+    return n
+
+
+def _calibration(value: Any, key: str) -> tuple[tuple[float, float], ...]:
+    """[volts, metres] pairs, metres increasing and volts decreasing (the Sharp's curve), whole millivolts
+    and micrometres apart, volts in (0, MAX_VOLTS]."""
+    if not isinstance(value, list) or not 2 <= len(value) <= MAX_CALIBRATION_POINTS:
+        raise ConfigError(key, f"expected 2 to {MAX_CALIBRATION_POINTS} [volts, metres] pairs, got {value!r}")
+    points = []
+    for i, pair in enumerate(value):
+        volts, metres = vector(2)(pair, f"{key}[{i}]")
+        if not 0.0 < volts <= MAX_VOLTS or metres <= 0.0:
+            raise ConfigError(f"{key}[{i}]", f"volts must be in (0, {MAX_VOLTS:g}] and metres > 0, got {pair!r}")
+        if points and not (round(metres * 1e6) > round(points[-1][1] * 1e6)
+                           and round(volts * 1e3) < round(points[-1][0] * 1e3)):
+            raise ConfigError(f"{key}[{i}]", "the curve must be monotonic: metres increasing and volts decreasing "
+                                             f"(by at least 1 um and 1 mV) from point to point, got {pair!r} after "
+                                             f"{list(points[-1])!r}")
+        points.append((volts, metres))
+    return tuple(points)
+
+
+@dataclass(frozen=True)
+class RangefinderConfig:
+    """[robot.rangefinder]: the Sharp facing the wall; y = wall_distance - distance."""
+    wall_distance: float = key_field(0.8, positive)      # m, rangefinder to the wall at y = 0
+    min_distance: float = key_field(0.2, positive)       # m, the valid window of a reading
+    max_distance: float = key_field(1.5, positive)
+    median: int = key_field(5, _median)                   # samples in the median filter
+    calibration: tuple[tuple[float, float], ...] = key_field(SHARP_GP2Y0A02_CURVE, _calibration)
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """[robot.obstacle]: the second Sharp (same curve), looking ahead."""
+    distance: float = key_field(0.15, non_negative)      # m: closer is a fault; 0: no obstacle sensor
+
+
+@dataclass(frozen=True)
+class LostStepsConfig:
+    """[robot.lost_steps]"""
+    threshold: float = key_field(0.02, positive)         # m: |odometry y - rangefinder y| beyond it: a fault
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """[robot.imu]: the MPU6050's configuration and how it is mounted."""
+    dlpf: int = key_field(3, at_least(0, 6))              # CONFIG.DLPF_CFG
+    accel_range_g: int = key_field(2, _int_choice(ACCEL_RANGES_G))
+    gyro_range_dps: int = key_field(250, _int_choice(GYRO_RANGES_DPS))
+    axis: str = key_field("x", choice(IMU_AXES))          # the sensor axis along the drive
+    sign: int = key_field(1, _int_choice((1, -1)))        # +1: that axis points forwards
+
+
+@dataclass(frozen=True)
+class FusedConfig:
+    """[robot.fused]: the complementary filter of measurement = "fused" (measure.h)."""
+    crossover: float = key_field(2.0, positive)           # rad/s: the rangefinder below, the IMU above
+    damping: float = key_field(0.7, positive)
+
+
+@dataclass(frozen=True)
+class VirtualRobotConfig:
+    """[robot.virtual]: the virtual robot's physics (codegen/virtual_robot.py); not in the firmware."""
+    holding_torque: float = key_field(0.45, positive)     # N m per motor
+    rotor_inertia: float = key_field(5.7e-6, positive)    # kg m^2
+    pull_out_speed: float = key_field(60.0, positive)     # rad/s at which the torque halves
+    motor_damping: float = key_field(0.002, non_negative)  # N m s/rad
+    slope: float = key_field(0.0, number)                 # deg, of the floor (checked in read_robot)
+    range_noise: float = key_field(0.01, non_negative)    # V rms on the rangefinder output
+    imu_accel_noise: float = key_field(0.05, non_negative)    # m/s^2 rms
+    imu_accel_bias: float = key_field(0.1, number)            # m/s^2
+    imu_gyro_noise: float = key_field(0.01, non_negative)     # rad/s rms
+    seed: int = key_field(0, at_least(0))                 # default: the config's disturbance seed
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """[robot]: the patrol robot (docs/robot.md). Lengths in m, the period in s."""
+    ts: float                  # the robot's control period: its controller is designed at it (design_config)
+    measurement: str           # what y is: "odometry", "range" or "fused" (measure.h)
+    wheel_diameter: float      # m
+    steps_per_rev: int         # full steps per wheel revolution
+    microsteps: int            # per full step
+    mass: float                # kg: u (N) -> acceleration
+    max_step_rate: int         # microsteps/s
+    max_acceleration: float    # m/s^2 (also the controlled stop's deceleration)
+    telemetry_rate: float      # Hz: a frame every telemetry_every periods
+    on_fault: str              # "stop" (controlled stop, then drivers off) or "disable" (drivers off at once)
+    fault_periods: int         # consecutive bad periods of a sensor before its fault
+    reference_bytes: int       # flash budget of the on-board reference's table
+    reference_tolerance: float     # a coarser table is taken when its error is below this (relative)
+    rangefinder: RangefinderConfig
+    obstacle: ObstacleConfig
+    lost_steps: LostStepsConfig
+    imu: ImuConfig
+    fused: FusedConfig
+    virtual: VirtualRobotConfig
+
+    @property
+    def metres_per_microstep(self) -> float:
+        return math.pi * self.wheel_diameter / (self.steps_per_rev * self.microsteps)
+
+    @property
+    def telemetry_every(self) -> int:
+        """Periods between telemetry frames."""
+        return round(1.0 / (self.telemetry_rate * self.ts))
+
+    @property
+    def fused_gains(self) -> tuple[float, float]:
+        """(K1, K2) of the complementary filter per period: K1 = 2 zeta w ts, K2 = w^2 ts (1/s)."""
+        w = self.fused.crossover
+        return 2.0 * self.fused.damping * w * self.ts, w * w * self.ts
+
+
+Q16 = 1 << 16
+
+
+def _plant_mass(plant: PlantConfig | None) -> float | None:
+    """The plant's parameter m (a built-in model's default unless given), if it has one."""
+    if plant is None:
+        return None
+    params = (PLANT_MODELS[plant.model].defaults() if plant.model in PLANT_MODELS else {}) | plant.params
+    return params.get("m")
+
+
+def _section(table: Table, name: str, cls: type) -> Any:
+    """A [robot.<name>] dataclass of key_fields, every key checked, unknown ones refused."""
+    sub = table.section(name)
+    value = cls(**read_fields(sub, fields(cls)))
+    sub.finish(f"key of [robot.{name}]")
+    return value
+
+
+def read_robot(value: Any, key: str, plant: PlantConfig | None) -> RobotConfig:
+    """The [robot] table at ``key``; every key checked here, ConfigError naming it (docs/robot.md)."""
+    table = Table(value, key)
+    mass_default = _plant_mass(plant)
+    ts = table.get("ts", _robot_ts, 0.002)
+    robot = RobotConfig(
+        ts=ts,
+        measurement=table.get("measurement", choice(MEASUREMENTS), "odometry"),
+        wheel_diameter=table.get("wheel_diameter", positive, 0.07),
+        steps_per_rev=table.get("steps_per_rev", at_least(1, 10_000), 200),
+        microsteps=table.get("microsteps", _int_choice(MICROSTEPS), 8),
+        mass=(table.get("mass", positive) if mass_default is None else
+              table.get("mass", positive, mass_default)),
+        max_step_rate=table.get("max_step_rate", at_least(1, 65_535), 8000),
+        max_acceleration=table.get("max_acceleration", positive, 4.0),
+        telemetry_rate=table.get("telemetry_rate", positive, 50.0),
+        on_fault=table.get("on_fault", choice(ON_FAULT), "stop"),
+        fault_periods=table.get("fault_periods", at_least(1, 255), 5),
+        reference_bytes=table.get("reference_bytes", at_least(64, 32_768), 4096),
+        reference_tolerance=table.get("reference_tolerance", positive, 1e-3),
+        rangefinder=_section(table, "rangefinder", RangefinderConfig),
+        obstacle=_section(table, "obstacle", ObstacleConfig),
+        lost_steps=_section(table, "lost_steps", LostStepsConfig),
+        imu=_section(table, "imu", ImuConfig),
+        fused=_section(table, "fused", FusedConfig),
+        virtual=_section(table, "virtual", VirtualRobotConfig),
+    )
+    table.finish("key of [robot]")
+    if "seed" not in table.section("virtual").data:
+        robot = replace(robot, virtual=replace(robot.virtual, seed=plant.seed if plant is not None else 0))
+    _check_robot(robot, table)
+    return robot
+
+
+def _check_robot(robot: RobotConfig, table: Table) -> None:
+    """The checks across keys of [robot]: each integer the firmware takes fits its C type, the
+    rangefinder's window lies on its curve, the complementary filter is stable at ts."""
+    key = table.key
+    if robot.reference_tolerance >= 1.0:
+        raise ConfigError(key("reference_tolerance"), f"must be < 1 (relative), got {robot.reference_tolerance:g}")
+    frames = 1.0 / (robot.telemetry_rate * robot.ts)
+    if frames < 1.0 - 1e-9 or abs(frames - round(frames)) > 1e-6:
+        raise ConfigError(key("telemetry_rate"), f"must give a whole number (>= 1) of periods ts = {robot.ts:g} s "
+                                                 f"between frames, got {robot.telemetry_rate:g} Hz ({frames:.4g})")
+    um_per_step_q16 = robot.metres_per_microstep * 1e6 * Q16
+    if not 1.0 <= um_per_step_q16 < 2.0 ** 32:
+        raise ConfigError(key("wheel_diameter"), f"gives {robot.metres_per_microstep * 1e6:.4g} um per microstep: "
+                                                 "must be in [2^-16, 65536) um (ROBOT_UM_PER_STEP_Q16)")
+    accel_per_newton = 1.0 / (robot.mass * robot.metres_per_microstep)      # microsteps/s^2 per N
+    if not 1.0 <= accel_per_newton * Q16 < 2.0 ** 32:
+        raise ConfigError(key("mass"), f"gives {accel_per_newton:.4g} microsteps/s^2 per N: must be in "
+                                       "[2^-16, 65536) (ROBOT_ACCEL_PER_U_Q16)")
+    max_accel = robot.max_acceleration / robot.metres_per_microstep
+    if not 1.0 <= max_accel < 2.0 ** 31:
+        raise ConfigError(key("max_acceleration"), f"is {max_accel:.4g} microsteps/s^2: must be in [1, 2^31)")
+
+    rf = robot.rangefinder
+
+    def rf_key(name: str) -> str:
+        return key(f"rangefinder.{name}")
+
+    curve_low, curve_high = rf.calibration[0][1], rf.calibration[-1][1]
+    if not rf.min_distance < rf.max_distance:
+        raise ConfigError(rf_key("max_distance"), f"must be > min_distance = {rf.min_distance:g} m, "
+                                                  f"got {rf.max_distance:g}")
+    for name, distance in (("min_distance", rf.min_distance), ("max_distance", rf.max_distance)):
+        if not curve_low <= distance <= curve_high:
+            raise ConfigError(rf_key(name), f"{distance:g} m is off the calibration curve "
+                                            f"({curve_low:g} .. {curve_high:g} m)")
+    if not rf.min_distance <= rf.wall_distance <= rf.max_distance:
+        raise ConfigError(rf_key("wall_distance"), f"{rf.wall_distance:g} m is outside the valid window "
+                                                   f"[{rf.min_distance:g}, {rf.max_distance:g}] m: y = 0 "
+                                                   "would be out of range")
+    obstacle = robot.obstacle.distance
+    if obstacle != 0.0 and not curve_low <= obstacle <= curve_high:
+        raise ConfigError(key("obstacle.distance"), f"{obstacle:g} m is off the calibration curve "
+                                                    f"({curve_low:g} .. {curve_high:g} m); 0: no obstacle sensor")
+    k1, k2 = robot.fused_gains          # K1 = 2 damping crossover ts, K2 = crossover^2 ts
+    for name, gain, culprit in (("K2", k2, "crossover"), ("K1", k1, "damping")):
+        if not 1.0 <= gain * Q16 < Q16:
+            raise ConfigError(key(f"fused.{culprit}"), f"gives the per-period gain {name} = {gain:.3g} at ts = "
+                                                       f"{robot.ts:g} s: must be in [2^-16, 1) (Q16)")
+    if robot.fused.crossover * robot.ts >= 2.0 * robot.fused.damping:
+        raise ConfigError(key("fused.crossover"), f"{robot.fused.crossover:g} rad/s at ts = {robot.ts:g} s: the "
+                                                  "filter's update is unstable unless crossover ts < 2 damping")
+    if not abs(robot.virtual.slope) < 90.0:
+        raise ConfigError(key("virtual.slope"), f"must be in (-90, 90) degrees, got {robot.virtual.slope:g}")
+
+
 MAX_PERIODS = 2_000_000        # of one closed loop: its trace stays within a few hundred MB
 
 
@@ -668,8 +945,11 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     channels = [_read_channel(t, i, names, orders) for i, t in enumerate(tables)]
     if plant is not None:
         _check_gain_signs(plant, channels)
+    robot = top.get("robot", lambda v, k: read_robot(v, k, plant), None)
+    if robot is not None:
+        check_periods(duration, robot.ts, "robot.ts")
     top.finish()
-    return Config(source=source, ts=ts, duration=duration, channels=channels, plant=plant, raw=data)
+    return Config(source=source, ts=ts, duration=duration, channels=channels, plant=plant, raw=data, robot=robot)
 
 
 def load_config(path: str | Path, overrides: list[str] = ()) -> Config:

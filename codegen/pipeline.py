@@ -45,6 +45,7 @@ from .lower import DEFAULT_HEADROOM, build_plan
 from .paper_table1 import PAPER, differences, paper_example
 from .plants import Plant
 from .ranges import signal_ranges
+from .robot import is_robot_controller, robot_files
 from .render import check_prefix, render
 from .simulate import (SimResult, build_scenario, config_fls, metrics, record_measurements, rms_rel_diff, run,
                        write_outputs)
@@ -312,6 +313,7 @@ class Generated:
     plan: Plan
     layout: dict                            # layout.json: the C's interface for host harnesses
     files: tuple[str, ...]
+    robot: dict | None = None               # the on-board reference's report when robot files were written
 
 
 def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
@@ -325,7 +327,9 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
     (:mod:`codegen.ranges`). The controller's C must compile with the strict
     flags (:func:`codegen.compiler.check_compiles`), else RunFailed with gcc's
     message and ``out`` untouched. ``extra_files(layout)`` adds files (the
-    firmware glue) to the same atomic write.
+    firmware glue) to the same atomic write. A controller that is the robot's
+    (the config has ``[robot]``, fixed point at its ts: :func:`codegen.robot.is_robot_controller`)
+    comes with robot_config.h and robot_tables.c (:func:`codegen.robot.robot_files`).
     """
     controller = Controller(config, design(config))
     ranges = signal_ranges(config, controller, options.profile_from, options.progress)
@@ -333,10 +337,14 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
     files = render(plan)
     check_compiles(files, f"{plan.prefix}_controller.c")
     layout = json.loads(files["layout.json"])
+    robot_report = None
+    if is_robot_controller(config, layout):
+        robot, robot_report = robot_files(config, layout)
+        files.update(robot)
     if extra_files is not None:
         files.update(extra_files(layout))
     write_directory(files, Path(out))
-    return Generated(Path(out), plan, layout, tuple(files))
+    return Generated(Path(out), plan, layout, tuple(files), robot_report)
 
 
 def verify(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),

@@ -50,7 +50,8 @@ def test_force_writes_beside_the_users_files_and_a_rerun_needs_no_force(tmp_path
     assert (out / "precious.txt").read_text() == "x\n" and (out / "ab_controller.c").exists()
     assert main([*GENERATE, "--out", str(out), "--prefix", "cd"]) == 0        # it3gen's now: no --force
     names = {p.name for p in out.iterdir()}
-    assert names == {MARKER, "precious.txt", "cd_controller.c", "cd_controller.h", "layout.json", "plan.json"}
+    assert names == {MARKER, "precious.txt", "cd_controller.c", "cd_controller.h", "layout.json", "plan.json",
+                     "robot_config.h", "robot_tables.c"}                # the example has [robot]
     assert (out / "precious.txt").read_text() == "x\n"                    # ab_* were it3gen's: gone
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]            # no temporary, no .o.old
     capsys.readouterr()
