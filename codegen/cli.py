@@ -26,7 +26,7 @@ from .engine import ENGINES
 from .fls import KINDS as FLS_KINDS
 from .errors import ConfigError, RunFailed, config_file, counted
 from .fileio import atomic_write, json_text, output_directory, write_json
-from . import robustness
+from . import robot, robustness
 from .firmware import APPS
 from .pipeline import CodegenOptions, HilOptions, SimulateOptions
 from .robot_sim import FAULT_OF_KIND, RobotSimOptions
@@ -291,14 +291,20 @@ _RANGE_ORIGINS = {"profiled": "the closed loop against the plant", "log": "the l
 
 def cmd_generate(args) -> int:
     options = _codegen_options(args)
-    generated = pipeline.generate(_load(args), Path(args.out), options)
+    config = _load(args)
+    if config.robot is not None:
+        config = robot.design_config(config)     # the robot's controller: designed at [robot] ts
+    generated = pipeline.generate(config, Path(args.out), options)
     plan, layout = generated.plan, generated.layout
     for ch in plan.channels:
         for f in ch.fls:
             print(f"FLS {f.label}: {counted(f.n_rules, 'rule')}, at most {f.max_active} evaluated per step "
                   f"({plan.fls_eval}), {counted(f.theta.count, 'consequent')}")
-    print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json "
+    robot_names = "".join(f", {name}" for name in robot.ROBOT_FILES) if generated.robot is not None else ""
+    print(f"wrote {generated.out}/: {', '.join(layout['files'])}, layout.json, plan.json{robot_names} "
           f"({options.numeric} point, prefix {options.prefix}, learned-parameter image {layout['export_bytes']} bytes)")
+    if generated.robot is not None:
+        print(robot.report_line(generated.robot))
     origins = [o for o in _RANGE_ORIGINS if o in {row["origin"] for row in plan.report()}]
     if origins:
         sources = ", ".join(_RANGE_ORIGINS[o].format(log=plan.ranges.log) for o in origins)
@@ -345,17 +351,10 @@ def cmd_build(args) -> int:
           + (f", the {args.app} application at ts = {image['ts'] * 1e3:g} ms" if args.app else
              f"{', no PARAM_WRITE: no RAM for its staging buffer' if not image['param_write'] else ''}") + ")")
     if "reference" in image:
-        print(_reference_line(image["reference"]))
+        print(robot.report_line(image["reference"]))
     print(f"flash {image['flash_bytes']} of {image['flash_limit']} bytes, static RAM {image['ram_bytes']} "
           f"+ {image['stack_reserve']} stack of {image['ram_limit']} bytes")
     return 0
-
-
-def _reference_line(report: dict) -> str:
-    """One line of the on-board reference's report (codegen.robot.robot_files)."""
-    errors = ", ".join(f"{name} {value:.3g}" for name, value in report.get("max_error", {}).items())
-    size = f", {report['knots']} knots, {report['bytes']} bytes" if report.get("knots") else ""
-    return f"reference on board: {report['kind']}{size}" + (f"; max error {errors}" if errors else "")
 
 
 def cmd_robot_sim(args) -> int:

@@ -45,6 +45,7 @@ from .lower import DEFAULT_HEADROOM, build_plan
 from .paper_table1 import PAPER, differences, paper_example
 from .plants import Plant
 from .ranges import signal_ranges
+from .robot import design_config, is_robot_controller, robot_files
 from .render import check_prefix, render
 from .robot_sim import RobotSimOptions
 from .simulate import (SimResult, build_scenario, config_fls, metrics, record_measurements, rms_rel_diff, run,
@@ -313,6 +314,7 @@ class Generated:
     plan: Plan
     layout: dict                            # layout.json: the C's interface for host harnesses
     files: tuple[str, ...]
+    robot: dict | None = None               # the on-board reference's report when robot files were written
 
 
 def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
@@ -326,7 +328,9 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
     (:mod:`codegen.ranges`). The controller's C must compile with the strict
     flags (:func:`codegen.compiler.check_compiles`), else RunFailed with gcc's
     message and ``out`` untouched. ``extra_files(layout)`` adds files (the
-    firmware glue) to the same atomic write.
+    firmware glue) to the same atomic write. A controller that is the robot's
+    (the config has ``[robot]``, fixed point at its ts: :func:`codegen.robot.is_robot_controller`)
+    comes with robot_config.h and robot_tables.c (:func:`codegen.robot.robot_files`).
     """
     controller = Controller(config, design(config))
     ranges = signal_ranges(config, controller, options.profile_from, options.progress)
@@ -334,10 +338,14 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
     files = render(plan)
     check_compiles(files, f"{plan.prefix}_controller.c")
     layout = json.loads(files["layout.json"])
+    robot_report = None
+    if is_robot_controller(config, layout):
+        robot, robot_report = robot_files(config, layout)
+        files.update(robot)
     if extra_files is not None:
         files.update(extra_files(layout))
     write_directory(files, Path(out))
-    return Generated(Path(out), plan, layout, tuple(files))
+    return Generated(Path(out), plan, layout, tuple(files), robot_report)
 
 
 def verify(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
@@ -386,31 +394,29 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     if target not in TARGETS:
         raise ConfigError("--target", f"must be one of {', '.join(TARGETS)}, got {target!r}")
     spec = TARGETS[target]
-    reference = None
     if app is not None:
-        from .robot import design_config, robot_files
         if app not in APP_TARGETS:
             raise ConfigError("--app", f"must be one of {', '.join(APP_TARGETS)}, got {app!r}")
         if target not in APP_TARGETS[app]:
             raise ConfigError("--target", f"--app {app} runs on {' or '.join(APP_TARGETS[app])}, not {target}")
         if bench:
             raise ConfigError("--bench", f"--app {app} has no bench image: bench the controller without --app")
+        if options.numeric != "fixed":
+            raise ConfigError("--numeric", f"--app {app} runs the fixed-point controller (its drivers are integer)")
+        if config.robot is None:
+            raise ConfigError("robot", f"--app {app} needs the config's [robot] section (docs/robot.md)")
         config = design_config(config)
     if bench and recorded is None:
         recorded = bench_measurements(config, options)
     steps = {"recorded": min(BENCH_STEPS if bench_steps is None else bench_steps, len(recorded)),
              "random": len(drawn or ())} if bench else None
     def firmware_files(lay: dict) -> dict[str, str]:
-        nonlocal reference
-        files = glue_files(lay, bench_inputs(recorded, lay, steps["recorded"])
-                           + [input_values(lay, *m) for m in drawn or ()] if bench else None)
-        if app is not None:
-            robot, reference = robot_files(config, lay)
-            files.update(robot)
-        return files
+        return glue_files(lay, bench_inputs(recorded, lay, steps["recorded"])
+                          + [input_values(lay, *m) for m in drawn or ()] if bench else None)
 
     generated = generate(config, out / "gen", options, extra_files=firmware_files)
     layout = generated.layout
+    reference = generated.robot                    # the app's robot_config.h and tables came with the C
 
     def build_with(defines: tuple[str, ...]) -> tuple[Path, dict]:
         elf = make(out / "gen", out / "build", spec, bench, defines, app)
@@ -482,13 +488,14 @@ def flash(command: list[str]) -> None:
 def robot_sim(config: Config, out: Path, options: RobotSimOptions, codegen: CodegenOptions = CodegenOptions()) -> dict:
     """Build the patrol robot's firmware for the ATmega328P into ``out/firmware`` and run it on the virtual
     robot (:mod:`codegen.robot_sim`); robot.json, trace.csv, telemetry.csv and plots in ``out``."""
-    from .robot import design_config
     from .robot_sim import robot_sim as run_robot
     if config.robot is None:
         raise ConfigError("robot", "robot-sim runs the robot application: the config has no [robot] section "
                                    "(docs/robot.md)")
     if config.plant is None:
         raise ConfigError("plant", "robot-sim simulates the robot's body with the config's plant: the config has none")
+    if codegen.numeric != "fixed":
+        raise ConfigError("--numeric", "robot-sim runs the robot's fixed-point firmware")
     image = build(config, Path(out) / "firmware", "atmega328p", codegen, app="patrol-robot")
     return run_robot(design_config(config), Path(out), image, options)
 
