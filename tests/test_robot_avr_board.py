@@ -177,7 +177,11 @@ def test_avr_build_strict(tmp_path):
         assert "call" not in body, f"{vector} calls a function"
         assert body.rstrip().endswith("reti"), vector
     symbols = subprocess.run([objdump, "-t", str(obj)], capture_output=True, text=True, check=True).stdout
-    assert re.search(r"\.init3\s+\S+\s+robot_board_save_reset_flags", symbols)
+    init3 = subprocess.run([objdump, "-dr", "-j", ".init3", str(obj)], capture_output=True, text=True,
+                           check=True).stdout
+    target = re.search(r"R_AVR_CALL\s+\.text\+0x([0-9a-f]+)", init3)
+    saver = re.search(r"^([0-9a-f]+) .*\.text\s+\S+\s+robot_board_save_reset_flags$", symbols, re.M)
+    assert target and saver and int(target[1], 16) == int(saver[1], 16), init3
     assert re.search(r"\.noinit\s+\S+\s+s_reset_flags", symbols)
 
 

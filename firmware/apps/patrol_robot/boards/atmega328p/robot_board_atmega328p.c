@@ -34,13 +34,10 @@
 #endif
 
 /* avr-libc's start-up code runs .init3 before it sets up .data and .bss (.init4): the saved
- * flags live in .noinit, and the function has no prologue or return (the init sections fall
- * through into each other).  The host register model calls it as an ordinary function. */
+ * flags live in .noinit.  The host register model calls the saving function directly. */
 #if defined(__AVR__)
-#define BOARD_EARLY_INIT __attribute__((naked, used, section(".init3")))
 #define BOARD_NOINIT __attribute__((section(".noinit")))
 #else
-#define BOARD_EARLY_INIT
 #define BOARD_NOINIT
 #endif
 
@@ -536,7 +533,12 @@ uint8_t robot_adc_latest(uint8_t ch, uint16_t *counts)
 
 static uint8_t s_reset_flags BOARD_NOINIT;
 
-void robot_board_save_reset_flags(void) BOARD_EARLY_INIT;
+/* avr-libc's .init3 calls it (the stack and r1 are set up by then, in .init2): an ordinary
+ * function, so that gcc can size its stack (it cannot for a naked one). */
+#if defined(__AVR__)
+__asm__(".section .init3,\"ax\",@progbits\n\tcall robot_board_save_reset_flags\n\t.text\n");
+#endif
+
 void robot_board_save_reset_flags(void)
 {
     s_reset_flags = MCUSR;
