@@ -318,7 +318,7 @@ class Generated:
 
 
 def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions(),
-             extra_files: Callable[[dict], dict[str, str]] | None = None) -> Generated:
+             extra_files: Callable[[dict], dict[str, str]] | None = None, robot: bool = True) -> Generated:
     """Plan, render, compile-check and write the C of a design into ``out`` (replaced atomically).
 
     The formats come from the log ``options.profile_from`` replayed open loop,
@@ -330,7 +330,8 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
     message and ``out`` untouched. ``extra_files(layout)`` adds files (the
     firmware glue) to the same atomic write. A controller that is the robot's
     (the config has ``[robot]``, fixed point at its ts: :func:`codegen.robot.is_robot_controller`)
-    comes with robot_config.h and robot_tables.c (:func:`codegen.robot.robot_files`).
+    comes with robot_config.h and robot_tables.c (:func:`codegen.robot.robot_files`) unless ``robot`` is
+    False (a firmware image other than the robot application's).
     """
     controller = Controller(config, design(config))
     ranges = signal_ranges(config, controller, options.profile_from, options.progress)
@@ -339,7 +340,7 @@ def generate(config: Config, out: Path, options: CodegenOptions = CodegenOptions
     check_compiles(files, f"{plan.prefix}_controller.c")
     layout = json.loads(files["layout.json"])
     robot_report = None
-    if is_robot_controller(config, layout):
+    if robot and is_robot_controller(config, layout):
         robot, robot_report = robot_files(config, layout)
         files.update(robot)
     if extra_files is not None:
@@ -414,7 +415,7 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
         return glue_files(lay, bench_inputs(recorded, lay, steps["recorded"])
                           + [input_values(lay, *m) for m in drawn or ()] if bench else None)
 
-    generated = generate(config, out / "gen", options, extra_files=firmware_files)
+    generated = generate(config, out / "gen", options, extra_files=firmware_files, robot=app is not None)
     layout = generated.layout
     reference = generated.robot                    # the app's robot_config.h and tables came with the C
 

@@ -59,6 +59,8 @@ POST_LINK :=
 GEN_OPT :=
 include $(BOARD_DIR)/board.mk
 APP_SRCS :=
+APP_CFLAGS :=
+APP_LDFLAGS :=
 ifneq ($(APP),)
 include $(APP_DIR)/app.mk                  # sets APP_SRCS (portable and boards/$(TARGET)/ sources)
 endif
@@ -67,8 +69,8 @@ WARN   := -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror
 CFLAGS := $(WARN) -Os -g -ffunction-sections -fdata-sections $(ARCH_CFLAGS) \
           -DIT3_BAUD=$(BAUD)u $(if $(filter 1,$(BENCH)),-DIT3_BENCH=1) \
           -I$(FW_DIR)/core -I$(BOARD_DIR) $(if $(APP),-I$(APP_DIR) -I$(APP_DIR)/boards/$(TARGET)) \
-          -I$(GEN_DIR) $(EXTRA_CFLAGS)
-LDFLAGS := -Wl,--gc-sections -Wl,-Map=$(OUT_DIR)/fw.map $(ARCH_LDFLAGS) $(EXTRA_LDFLAGS)
+          -I$(GEN_DIR) $(APP_CFLAGS) $(EXTRA_CFLAGS)
+LDFLAGS := -Wl,--gc-sections -Wl,-Map=$(OUT_DIR)/fw.map $(ARCH_LDFLAGS) $(APP_LDFLAGS) $(EXTRA_LDFLAGS)
 
 # an application has its own main: the core contributes the protocol's framing only
 CORE_SRCS := $(if $(APP),,$(FW_DIR)/core/it3_firmware.c) $(FW_DIR)/core/it3_protocol.c

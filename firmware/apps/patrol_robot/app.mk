@@ -10,3 +10,10 @@ endif
 APP_SRCS := $(addprefix $(APP_DIR)/,robot_app.c safety.c telemetry.c stepper_profile.c mpu6050.c sharp.c \
               measure.c reference.c) \
             $(wildcard $(APP_DIR)/boards/$(TARGET)/*.c)
+# On the ATmega328P the fast controller (products inlined: half the cycles of the small one) and the
+# reference table fit the flash only with link-time optimisation (about 2 KB less code); the fat
+# objects keep -fstack-usage's frames for the stack check.
+ifeq ($(TARGET),atmega328p)
+APP_CFLAGS  := -flto -ffat-lto-objects
+APP_LDFLAGS := -flto -Os
+endif

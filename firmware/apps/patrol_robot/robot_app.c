@@ -28,7 +28,9 @@
 #include "telemetry.h"
 
 #define BIAS_SAMPLES 32u          /* IMU readings averaged at rest for the accelerometer's bias */
+#define ORIGIN_SHIFT 7u           /* 2^7 rangefinder sweeps averaged at rest for odometry's origin */
 #define ADC_WAIT_MS 20u           /* the self-test's bound on the first conversions */
+#define GAP_SHIFT 5u              /* the lost-steps check low-passes odometry - rangefinder over 2^5 periods */
 
 /* ---- configuration from robot_config.h -------------------------------------------- */
 
@@ -60,6 +62,7 @@ static robot_extra_t g_extra;
 static uint8_t g_imu_raw[MPU6050_BURST_BYTES];
 static mpu6050_sample_t g_imu;
 static int32_t g_odometry_origin_um;  /* the rangefinder's y at boot: odometry counts from there */
+static int32_t g_gap_um;              /* odometry y - rangefinder y, low-passed (the rangefinder's noise) */
 static uint32_t g_overflows;
 static uint16_t g_telem_seq;
 
@@ -116,9 +119,31 @@ static uint8_t wait_rangefinders(void)
             seen = 1u;
             (void)sharp_update(&g_range, &k_range, counts);
         }
+        robot_adc_sweep();
         if (seen && g_range.count >= ROBOT_RANGE_MEDIAN) return 1u;
     }
     return seen;
+}
+
+/* The rangefinder's y at rest, averaged over 2^ORIGIN_SHIFT conversions (one reading's noise is about a
+ * centimetre at a metre; odometry's absolute position is only as good as this). */
+static int32_t origin_um(void)
+{
+    const uint32_t per_ms = hal_cpu_hz() / 1000u;
+    uint32_t sum = 0u, t0 = hal_cycles();
+    uint16_t counts, n = 0u;
+    while (n < (1u << ORIGIN_SHIFT) && (uint32_t)(hal_cycles() - t0) < 4u * ADC_WAIT_MS * per_ms) {
+        if (robot_adc_latest(ROBOT_ADC_RANGE_CH, &counts)) {
+            sum += counts;
+            n++;
+        }
+        robot_adc_sweep();                       /* the next sweep once this one has ended */
+        robot_watchdog_kick();
+    }
+    if (n == 0u) return measure_range_y(&k_measure, g_range.distance_um);
+    /* the mean count + 1/2: code k stands for inputs in [k, k + 1) LSB; the noise dithers the mean */
+    return measure_range_y(&k_measure, sharp_distance_um(&k_range, (uint16_t)(((2u * sum + n) * ROBOT_ADC_VREF_MV
+                                                                                 / (2u * n)) >> ROBOT_ADC_BITS)));
 }
 
 /* The accelerometer's reading at rest along the drive axis (the robot stands still at boot). */
@@ -153,7 +178,7 @@ static void self_test(void)
     (void)counts;
 #endif
     measure_init(&g_measure, bias);
-    g_odometry_origin_um = measure_range_y(&k_measure, g_range.distance_um);
+    g_odometry_origin_um = origin_um();
 }
 
 /* ---- one period ------------------------------------------------------------------------ */
@@ -167,7 +192,7 @@ static void read_sensors(void)
     safety_check(&g_safety, SAFETY_IMU, imu != ROBOT_I2C_OK);
     if (mpu6050_start_burst(g_imu_raw) != ROBOT_I2C_OK) robot_i2c_abort();
 
-    if (robot_adc_latest(ROBOT_ADC_RANGE_CH, &counts)) {
+    if (robot_adc_latest(ROBOT_ADC_RANGE_CH, &counts)) {    /* the sweep started last period */
         safety_check(&g_safety, SAFETY_RANGE, sharp_update(&g_range, &k_range, counts));
     } else {
         safety_check(&g_safety, SAFETY_RANGE, 1u);  /* no conversion: a stuck ADC */
@@ -178,6 +203,7 @@ static void read_sensors(void)
         safety_check(&g_safety, SAFETY_OBSTACLE, !far && g_obstacle.distance_um < (int32_t)ROBOT_OBSTACLE_UM);
     }
 #endif
+    robot_adc_sweep();                                      /* for the next period */
 }
 
 static void control(uint32_t k)
@@ -189,11 +215,9 @@ static void control(uint32_t k)
     int32_t y = measure_update(&g_measure, &k_measure, g_range.distance_um, steps, g_imu.accel);
     uint8_t j;
     if (k_measure.mode == MEASURE_ODOMETRY) y += g_odometry_origin_um;
-    {
-        const int32_t gap = odometry - ranged;
-        safety_check(&g_safety, SAFETY_LOST_STEPS, gap > (int32_t)ROBOT_LOST_STEPS_UM ||
-                                                   gap < -(int32_t)ROBOT_LOST_STEPS_UM);
-    }
+    g_gap_um += (odometry - ranged - g_gap_um) / (1L << GAP_SHIFT);
+    safety_check(&g_safety, SAFETY_LOST_STEPS, g_gap_um > (int32_t)ROBOT_LOST_STEPS_UM ||
+                                               g_gap_um < -(int32_t)ROBOT_LOST_STEPS_UM);
     reference_eval(k, r);
     g_in.y[0] = measure_um_to_q(y, ROBOT_Y_FRAC);
     for (j = 0; j < ROBOT_REF_N; j++) g_in.ref[j] = r[j];

@@ -27,8 +27,9 @@ void robot_stepper_init(void);
 void robot_stepper_enable(uint8_t on);
 /* Pulses on channel ch every interval_ticks ticks of ROBOT_STEP_TICK_HZ, backwards when
  * reverse != 0; interval_ticks == 0 stops the pulses.  Intervals below ROBOT_STEP_MIN_TICKS are
- * raised to it.  A running channel takes the new interval from its next pulse; a stopped one
- * starts one interval from now.  Main-loop context. */
+ * raised to it.  A running channel's next pulse comes one new interval after its last pulse (at
+ * least ROBOT_STEP_MIN_TICKS from now), in the new direction; a stopped one starts one interval
+ * from now; 0 stops at once (no further pulse).  Main-loop context. */
 void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse);
 /* Microsteps pulsed on channel ch since init, + forwards (read atomically against the ISR). */
 int32_t robot_stepper_position(uint8_t ch);
@@ -56,8 +57,11 @@ void robot_i2c_abort(void);
 
 /* ---- ADC: the rangefinders -------------------------------------------------------------- */
 
-/* Convert the channels of channel_mask (bit k: ADC input k) over and over in the background. */
+/* The channels of channel_mask (bit k: ADC input k), counts zeroed, and a first sweep started. */
 void robot_adc_start(uint8_t channel_mask);
+/* Convert each channel of the mask once more in the background (a sweep already running goes on
+ * instead); a board may convert more often.  The application starts one sweep per period. */
+void robot_adc_sweep(void);
 /* The latest conversion of channel ch in *counts (0 .. 2^ROBOT_ADC_BITS - 1) and how many
  * conversions of it finished since the last call (saturating at 255; 0: none, a stuck ADC). */
 uint8_t robot_adc_latest(uint8_t ch, uint16_t *counts);

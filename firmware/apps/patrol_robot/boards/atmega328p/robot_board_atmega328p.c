@@ -197,11 +197,48 @@ void robot_stepper_enable(uint8_t on)
     if (on) PORTB &= (uint8_t)~BIT(STEPPER_EN); else PORTB |= BIT(STEPPER_EN);
 }
 
+/* An interval as compare steps: one below 65536 ticks, else a first step of 32768..65535 ticks and
+ * half wraps after it (no step shorter than the interrupt's latency). */
+static void stepper_split(uint32_t interval_ticks, uint16_t *first, uint32_t *waits)
+{
+    if (interval_ticks > 0xFFFFu) {
+        *waits = (interval_ticks >> 15) - 1u;
+        *first = (uint16_t)((interval_ticks & (STEP_HALF_WRAP - 1u)) + STEP_HALF_WRAP);
+    } else {
+        *waits = 0u;
+        *first = (uint16_t)interval_ticks;
+    }
+}
+
+/*
+ * A running channel's next pulse re-timed to its last pulse + the new interval, at least
+ * ROBOT_STEP_MIN_TICKS from now: a new rate counts from the last step, not after the old
+ * interval has run out (which, from a standstill's long first interval, would ignore the
+ * commands of many periods).  Interrupts locked; a compare already due is left to come.
+ */
+static void stepper_retime(uint8_t ch, stepper_channel_t *s, uint32_t interval_ticks)
+{
+    const uint8_t due = ch == 0u ? BIT(OCF1A) : BIT(OCF1B);
+    uint16_t now, compare, first;
+    uint32_t remaining, current, since, left, waits;
+    if (TIFR1 & due) return;
+    now = TCNT1;
+    compare = ch == 0u ? OCR1A : OCR1B;
+    remaining = (uint32_t)(uint16_t)(compare - now) + s->waits_left * STEP_HALF_WRAP;
+    current = (uint32_t)s->first + s->waits * STEP_HALF_WRAP;
+    since = current > remaining ? current - remaining : 0u;
+    left = interval_ticks > since + ROBOT_STEP_MIN_TICKS ? interval_ticks - since : ROBOT_STEP_MIN_TICKS;
+    stepper_split(left, &first, &waits);
+    stepper_split(since + left, &s->first, &s->waits);     /* the interval now being timed */
+    s->waits_left = waits;
+    if (ch == 0u) OCR1A = (uint16_t)(now + first); else OCR1B = (uint16_t)(now + first);
+}
+
 void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
 {
     stepper_channel_t *s;
     uint8_t compare_bit, sreg;
-    uint32_t waits = 0u;
+    uint32_t waits;
     uint16_t first;
 
     if (ch >= ROBOT_STEPPERS) return;
@@ -209,22 +246,22 @@ void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
     compare_bit = stepper_compare_bit(ch);
     reverse = reverse != 0u;
     if (interval_ticks != 0u && interval_ticks < ROBOT_STEP_MIN_TICKS) interval_ticks = ROBOT_STEP_MIN_TICKS;
-    if (interval_ticks > 0xFFFFu) {                 /* first step 32768..65535, then half wraps */
-        waits = (interval_ticks >> 15) - 1u;
-        first = (uint16_t)((interval_ticks & (STEP_HALF_WRAP - 1u)) + STEP_HALF_WRAP);
-    } else {
-        first = (uint16_t)interval_ticks;
-    }
+    stepper_split(interval_ticks, &first, &waits);
 
     sreg = board_lock();
     if (interval_ticks == 0u) {                     /* stop now */
         TIMSK1 &= (uint8_t)~compare_bit;
         s->pending = 0u;
-    } else if (TIMSK1 & compare_bit) {              /* running: from its next pulse */
+    } else if (TIMSK1 & compare_bit) {              /* running: the next pulse re-timed, then this interval */
         s->next_first = first;
         s->next_waits = waits;
         s->next_reverse = reverse;
         s->pending = 1u;
+        if (reverse != s->reverse) {                /* STEP is low here and the next pulse >= 100 us away */
+            s->reverse = reverse;
+            stepper_write_dir(ch, reverse);
+        }
+        stepper_retime(ch, s, interval_ticks);
     } else {                                        /* stopped: DIR now, the first pulse an interval away */
         s->reverse = reverse;
         stepper_write_dir(ch, reverse);
@@ -480,22 +517,44 @@ static volatile uint16_t s_adc_counts[ADC_INPUTS];  /* the latest conversion of 
 static volatile uint8_t s_adc_new[ADC_INPUTS];      /* conversions since robot_adc_latest, <= 255 */
 static volatile uint8_t s_adc_following[ADC_INPUTS];/* the input converted after input k */
 static volatile uint8_t s_adc_input;                /* the input being converted */
+static volatile uint8_t s_adc_first;                /* the sweep's first input (ADC_INPUTS: none) */
+static volatile uint8_t s_adc_busy;                 /* a sweep is running */
 
+/* One conversion done: the next input of the sweep, or the sweep ends after the last one. */
 ISR(ADC_vect)
 {
     uint8_t input = s_adc_input;
     s_adc_counts[input] = ADC;
     if (s_adc_new[input] != 255u) s_adc_new[input]++;
     input = s_adc_following[input];
+    if (input == s_adc_first) {
+        s_adc_busy = 0u;
+        ADCSRA = (uint8_t)(ADC_CONVERT & (uint8_t)~BIT(ADSC));
+        return;
+    }
     s_adc_input = input;
     ADMUX = (uint8_t)(ADC_MUX_AVCC | input);
     ADCSRA = ADC_CONVERT;
+}
+
+void robot_adc_sweep(void)
+{
+    uint8_t sreg = board_lock();
+    if (!s_adc_busy && s_adc_first != ADC_INPUTS) {
+        s_adc_busy = 1u;
+        s_adc_input = s_adc_first;
+        ADMUX = (uint8_t)(ADC_MUX_AVCC | s_adc_first);
+        ADCSRA = (uint8_t)(ADC_CONVERT | BIT(ADIF));
+    }
+    board_unlock(sreg);
 }
 
 void robot_adc_start(uint8_t channel_mask)
 {
     uint8_t k, next, first = ADC_INPUTS;
     ADCSRA = 0u;                                    /* off: a running conversion ends, no interrupt */
+    s_adc_busy = 0u;
+    s_adc_first = ADC_INPUTS;
     for (k = 0u; k < ADC_INPUTS; k++) {
         s_adc_counts[k] = 0u;
         s_adc_new[k] = 0u;
@@ -509,9 +568,8 @@ void robot_adc_start(uint8_t channel_mask)
     }
     if (first == ADC_INPUTS) return;                /* no channel: the ADC stays off */
     DIDR0 = (uint8_t)(channel_mask & ADC_DIGITAL_PINS);
-    s_adc_input = first;
-    ADMUX = (uint8_t)(ADC_MUX_AVCC | first);
-    ADCSRA = (uint8_t)(ADC_CONVERT | BIT(ADIF));    /* ADIF written 1: a stale flag cleared */
+    s_adc_first = first;
+    robot_adc_sweep();                              /* ADIF written 1 there: a stale flag cleared */
 }
 
 uint8_t robot_adc_latest(uint8_t ch, uint16_t *counts)
@@ -539,7 +597,7 @@ static uint8_t s_reset_flags BOARD_NOINIT;
 __asm__(".section .init3,\"ax\",@progbits\n\tcall robot_board_save_reset_flags\n\t.text\n");
 #endif
 
-void robot_board_save_reset_flags(void)
+__attribute__((used)) void robot_board_save_reset_flags(void)
 {
     s_reset_flags = MCUSR;
     MCUSR = 0u;                                     /* WDRF first: while it is set WDE stays on */
