@@ -659,13 +659,13 @@ class RangefinderConfig:
 @dataclass(frozen=True)
 class ObstacleConfig:
     """[robot.obstacle]: the second Sharp (same curve), looking ahead."""
-    distance: float = key_field(0.15, non_negative)      # m: closer is a fault; 0: no obstacle sensor
+    distance: float = key_field(0.25, non_negative)      # m: closer is a fault; 0: no obstacle sensor
 
 
 @dataclass(frozen=True)
 class LostStepsConfig:
     """[robot.lost_steps]"""
-    threshold: float = key_field(0.02, positive)         # m: |odometry y - rangefinder y| beyond it: a fault
+    threshold: float = key_field(0.04, positive)         # m: |odometry y - rangefinder y| beyond it: a fault
 
 
 @dataclass(frozen=True)
@@ -762,21 +762,21 @@ def read_robot(value: Any, key: str, plant: PlantConfig | None) -> RobotConfig:
     """The [robot] table at ``key``; every key checked here, ConfigError naming it (docs/robot.md)."""
     table = Table(value, key)
     mass_default = _plant_mass(plant)
-    ts = table.get("ts", _robot_ts, 0.002)
+    ts = table.get("ts", _robot_ts, 0.0025)
     robot = RobotConfig(
         ts=ts,
         measurement=table.get("measurement", choice(MEASUREMENTS), "odometry"),
         wheel_diameter=table.get("wheel_diameter", positive, 0.07),
         steps_per_rev=table.get("steps_per_rev", at_least(1, 10_000), 200),
-        microsteps=table.get("microsteps", _int_choice(MICROSTEPS), 8),
+        microsteps=table.get("microsteps", _int_choice(MICROSTEPS), 4),
         mass=(table.get("mass", positive) if mass_default is None else
               table.get("mass", positive, mass_default)),
-        max_step_rate=table.get("max_step_rate", at_least(1, 65_535), 8000),
+        max_step_rate=table.get("max_step_rate", at_least(1, 65_535), 4400),
         max_acceleration=table.get("max_acceleration", positive, 4.0),
         telemetry_rate=table.get("telemetry_rate", positive, 50.0),
         on_fault=table.get("on_fault", choice(ON_FAULT), "stop"),
         fault_periods=table.get("fault_periods", at_least(1, 255), 5),
-        reference_bytes=table.get("reference_bytes", at_least(64, 32_768), 4096),
+        reference_bytes=table.get("reference_bytes", at_least(64, 32_768), 2048),
         reference_tolerance=table.get("reference_tolerance", positive, 1e-3),
         rangefinder=_section(table, "rangefinder", RangefinderConfig),
         obstacle=_section(table, "obstacle", ObstacleConfig),
@@ -799,9 +799,10 @@ def _check_robot(robot: RobotConfig, table: Table) -> None:
     if robot.reference_tolerance >= 1.0:
         raise ConfigError(key("reference_tolerance"), f"must be < 1 (relative), got {robot.reference_tolerance:g}")
     frames = 1.0 / (robot.telemetry_rate * robot.ts)
-    if frames < 1.0 - 1e-9 or abs(frames - round(frames)) > 1e-6:
-        raise ConfigError(key("telemetry_rate"), f"must give a whole number (>= 1) of periods ts = {robot.ts:g} s "
-                                                 f"between frames, got {robot.telemetry_rate:g} Hz ({frames:.4g})")
+    if frames < 2.0 - 1e-9 or abs(frames - round(frames)) > 1e-6 or round(frames) % 2:
+        raise ConfigError(key("telemetry_rate"), f"must give an even number of periods ts = {robot.ts:g} s between "
+                                                 f"frames (the obstacle rangefinder has the odd ones), got "
+                                                 f"{robot.telemetry_rate:g} Hz ({frames:.4g})")
     um_per_step_q16 = robot.metres_per_microstep * 1e6 * Q16
     if not 1.0 <= um_per_step_q16 < 2.0 ** 32:
         raise ConfigError(key("wheel_diameter"), f"gives {robot.metres_per_microstep * 1e6:.4g} um per microstep: "

@@ -8,6 +8,9 @@ body) and its UART (TELEM frames). The figures of ``robot.json``:
 
 - ``rms_e_tail``, ``rms_r``, ``sqrt_sum_e2``: e = the TRUE position - r, the
   tail being the last quarter of the run (as ``simulate``'s metrics);
+  ``rms_e_tail_measured`` the same of y - r (the controller's own error: no
+  sensor's absolute error in it) and ``offset_at_start`` y - the true position
+  at the first period (odometry's origin is a rangefinder reading at boot);
 - ``float_rms_e_tail``: ``simulate`` of the same design (at the robot's period),
   physics and seed over the same duration;
 - ``deadline_misses`` and ``step_cycles_max`` (the longest period's work: sensors,
@@ -68,8 +71,11 @@ def figures(trace: dict[str, np.ndarray], ts: float, microsteps: int, faults: tu
     running = trace["period"] > 0
     r = trace["r_um"] * 1e-6
     e = (trace["position_true"] - r)[running]
+    measured = (trace["y_um"] * 1e-6 - r)[running]
+    measured_offset = (trace["y_um"] * 1e-6 - trace["position_true"])[running]
     n = e.size
     tail = e[n - max(1, n // 4):] if n else e
+    measured_tail = measured[n - max(1, n // 4):] if n else measured
     bits = int(np.bitwise_or.reduce(trace["faults"].astype(np.int64))) if t.size else 0
     stopped = trace["state"] >= 3
     out = {
@@ -77,6 +83,10 @@ def figures(trace: dict[str, np.ndarray], ts: float, microsteps: int, faults: tu
         "deadline_misses": int(trace["misses"].max()) if t.size else 0,
         "step_cycles_max": int(trace["work_cycles_max"].max()) if t.size else 0,
         "rms_e_tail": float(np.sqrt(np.mean(tail ** 2))) if n else None,
+        # in the robot's own frame: y - r, what the controller tracks (without the sensors' absolute error)
+        "rms_e_tail_measured": float(np.sqrt(np.mean(measured_tail ** 2))) if n else None,
+        # y - the true position at the first period: how well the robot knew where it stood
+        "offset_at_start": float(measured_offset[0]) if measured_offset.size else None,
         "rms_r": float(np.sqrt(np.mean(r[running] ** 2))) if n else None,
         "sqrt_sum_e2": float(np.sqrt(np.sum(e ** 2))) if n else None,
         "lost_steps": int(trace["lost_microsteps"].max() // microsteps) if t.size else 0,

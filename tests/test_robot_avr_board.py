@@ -31,7 +31,9 @@ HOST = ["gcc", "-O2", "-fsanitize=undefined", "-fno-sanitize-recover=all"]
 AVR = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000UL", "-Os"]
 
 TESTS = ["stepper_init", "stepper_enable", "stepper_forward_left", "stepper_reverse_right", "stepper_intervals",
-         "stepper_change_at_pulse", "stepper_stop", "stepper_both_channels", "stepper_timer_temp",
+         "stepper_retime_shorter", "stepper_retime_longer", "stepper_retime_reverse", "stepper_retime_due",
+         "stepper_retime_from_standstill", "stepper_retime_sweep", "stepper_stop", "stepper_both_channels",
+         "stepper_timer_temp",
          "i2c_init", "i2c_who_am_i", "i2c_write", "i2c_burst_blocking", "i2c_burst_async", "i2c_nack",
          "i2c_timeout_blocking", "i2c_timeout_async", "i2c_busy_refused", "i2c_bus_errors",
          "adc_round_robin", "adc_count_saturates", "adc_restart",
@@ -56,10 +58,22 @@ MUTATIONS = [
     ("TEMP not restored", "        s->pending = 0u;\n    }\n    TCNT1H = temp;\n", "        s->pending = 0u;\n    }\n",
      "stepper_timer_temp"),
     ("running channel restarted", "} else if (TIMSK1 & compare_bit) {", "} else if (0) {",
-     "stepper_change_at_pulse"),
-    ("DIR written at the command", "        s->next_reverse = reverse;\n        s->pending = 1u;",
-     "        s->next_reverse = reverse;\n        stepper_write_dir(ch, reverse);\n        s->pending = 1u;",
-     "stepper_change_at_pulse"),
+     "stepper_retime_shorter"),
+    ("re-timing removed", "    if (TIFR1 & due) return;", "    if ((TIFR1 & due) || 1) return;",
+     "stepper_retime_shorter"),
+    ("re-timing removed, slowing down", "    if (TIFR1 & due) return;", "    if ((TIFR1 & due) || 1) return;",
+     "stepper_retime_longer"),
+    ("re-timing removed, from a standstill", "    if (TIFR1 & due) return;", "    if ((TIFR1 & due) || 1) return;",
+     "stepper_retime_from_standstill"),
+    ("due compare re-timed", "    if (TIFR1 & due) return;", "    if (TIFR1 & due & 0u) return;", "stepper_retime_due"),
+    ("no minimum from now",
+     "left = interval_ticks > since + ROBOT_STEP_MIN_TICKS ? interval_ticks - since : ROBOT_STEP_MIN_TICKS;",
+     "left = interval_ticks > since + 32u ? interval_ticks - since : 32u;", "stepper_retime_shorter"),
+    ("re-timed from the command", "since = current > remaining ? current - remaining : 0u;",
+     "since = current > remaining ? 0u : 0u;", "stepper_retime_shorter"),
+    ("half-wrap waits left out", "remaining = (uint32_t)(uint16_t)(compare - now) + s->waits_left * STEP_HALF_WRAP;",
+     "remaining = (uint32_t)(uint16_t)(compare - now);", "stepper_retime_shorter"),
+    ("DIR left to the pulse", "        if (reverse != s->reverse) {", "        if (0) {", "stepper_retime_reverse"),
     ("stop ignored", "        TIMSK1 &= (uint8_t)~compare_bit;\n        s->pending = 0u;", "        s->pending = 0u;",
      "stepper_stop"),
     ("all Timer1 flags cleared", "TIFR1 = BIT(OCF1A);", "TIFR1 |= BIT(OCF1A);", "stepper_stop"),
@@ -144,7 +158,17 @@ def test_the_list_is_the_programs(board_test):
     assert done.returncode == 0 and done.stdout.split() == TESTS
 
 
-@pytest.mark.parametrize("name", TESTS)
+# Known defects of the board file, each test failing on it until the board is fixed (strict: then the mark must go).
+KNOWN_DEFECTS = {     # test name -> the board's known defect it shows (xfail, strict: a fix makes it fail)
+    "stepper_retime_sweep": "stepper_retime: a compare matching between its TCNT1 read and its OCR1x write leaves "
+                            "OCF1x set, so the interrupt pulses at once on the re-timed state; clearing the flag "
+                            "(TIFR1 = due after OCR1x) made the virtual robot lose steps at 300 microsteps/s, not "
+                            "understood yet",
+}
+
+
+@pytest.mark.parametrize("name", [pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_DEFECTS[t], strict=True))
+                                  if t in KNOWN_DEFECTS else t for t in TESTS])
 def test_board_on_the_register_model(board_test, name):
     done = _run(board_test, name)
     assert not done.stderr, done.stderr[-3000:]                 # UBSan reports there

@@ -29,14 +29,14 @@ def _data(robot: dict | None = None) -> dict:
 def test_defaults():
     robot = parse_config(_data({})).robot
     assert (robot.ts, robot.measurement, robot.wheel_diameter, robot.steps_per_rev, robot.microsteps) == \
-        (0.002, "odometry", 0.07, 200, 8)
+        (0.0025, "odometry", 0.07, 200, 4)
     assert (robot.max_step_rate, robot.max_acceleration, robot.telemetry_rate, robot.on_fault,
-            robot.fault_periods, robot.reference_bytes) == (8000, 4.0, 50.0, "stop", 5, 4096)
+            robot.fault_periods, robot.reference_bytes) == (4400, 4.0, 50.0, "stop", 5, 2048)
     assert robot.mass == 1.5                                    # the plant's m (stepper_robot's default)
     rf = robot.rangefinder
     assert (rf.wall_distance, rf.min_distance, rf.max_distance, rf.median) == (0.8, 0.2, 1.5, 5)
     assert rf.calibration == SHARP_GP2Y0A02_CURVE
-    assert robot.obstacle.distance == 0.15 and robot.lost_steps.threshold == 0.02
+    assert robot.obstacle.distance == 0.25 and robot.lost_steps.threshold == 0.04
     imu = robot.imu
     assert (imu.dlpf, imu.accel_range_g, imu.gyro_range_dps, imu.axis, imu.sign) == (3, 2, 250, "x", 1)
     assert (robot.fused.crossover, robot.fused.damping) == (2.0, 0.7)
@@ -45,7 +45,7 @@ def test_defaults():
         (0.45, 5.7e-6, 60.0, 0.002, 0.0)
     assert (v.range_noise, v.imu_accel_noise, v.imu_accel_bias, v.imu_gyro_noise) == (0.01, 0.05, 0.1, 0.01)
     assert v.seed == 7                                          # the disturbance's seed
-    assert robot.telemetry_every == 10 and math.isclose(robot.metres_per_microstep, math.pi * 0.07 / 1600)
+    assert robot.telemetry_every == 8 and math.isclose(robot.metres_per_microstep, math.pi * 0.07 / 800)
 
 
 def test_no_robot_section_is_none():
@@ -54,7 +54,7 @@ def test_no_robot_section_is_none():
 
 def test_the_example_parses_and_spells_out_the_defaults():
     robot = load_config(EXAMPLE).robot
-    assert isinstance(robot, RobotConfig) and robot.ts == 0.002 and robot.measurement == "odometry"
+    assert isinstance(robot, RobotConfig) and robot.ts == 0.0025 and robot.measurement == "odometry"
     assert robot == parse_config(_data({})).robot
 
 
@@ -177,7 +177,7 @@ def test_the_stability_bound_of_the_fused_filter_is_the_one_stated():
     """The filter's update is stable iff crossover ts < 2 damping: at ts = 20 ms and damping 0.05, 4.9 rad/s
     is accepted and 5 rad/s refused, with both gains representable (K2 = w^2 ts = 0.48, 0.5)."""
     def robot(crossover):
-        return _data({"ts": 0.02, "fused": {"crossover": crossover, "damping": 0.05}})
+        return _data({"ts": 0.02, "telemetry_rate": 25.0, "fused": {"crossover": crossover, "damping": 0.05}})
     assert parse_config(robot(4.9)).robot.fused.crossover == 4.9
     with pytest.raises(ConfigError) as err:
         parse_config(robot(5.0))
@@ -187,10 +187,10 @@ def test_the_stability_bound_of_the_fused_filter_is_the_one_stated():
 def test_design_config_changes_ts_only():
     config = load_config(EXAMPLE)
     design = design_config(config)
-    assert config.ts == 0.001 and design.ts == config.robot.ts == 0.002
+    assert config.ts == 0.001 and design.ts == config.robot.ts == 0.0025
     assert design.robot == config.robot and design.duration == config.duration and design.source == config.source
     expected_raw = copy.deepcopy(config.raw)
-    expected_raw["ts"] = 0.002
+    expected_raw["ts"] = 0.0025
     assert design.raw == expected_raw
     for a, b in zip(config.channels, design.channels, strict=True):
         for f in fields(a):

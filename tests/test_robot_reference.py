@@ -149,11 +149,27 @@ def test_spline_matches_the_float_reference_within_its_bound(name, generated):
     assert np.array_equal(values[periods + 1], np.r_[values[periods, 0], 0, 0])       # after the end: held
     assert np.array_equal(values[periods + 3], values[periods + 1])
     if name == "example1":
-        # Example 1 fills the budget: h = 32 ms; the bound then gives r 0.2 %, r' 1 %, r'' 5 % of max |r^(j)|
-        # with room, and so the report.
-        assert report["hold_period"] == periods and report["periods_per_knot"] == 16
+        # Example 1 fills the budget: the table runs to the end and its P is the smallest whose table fits
+        # [robot] reference_bytes (P - 1 does not), its flash per knot d and M, a base per block, the phases.
+        p, budget = report["periods_per_knot"], report["budget"]
+        assert budget == config.robot.reference_bytes and report["hold_period"] == periods
+
+        def knots(p):
+            return (periods - report["start_period"]) // p + 2
+
+        def table_bytes(p):
+            return 4 * knots(p) + 4 * -(-knots(p) // 16) + 6 * (p + 1)
+        assert report["knots"] == knots(p) and report["bytes"] == table_bytes(p) <= budget < table_bytes(p - 1)
+        assert report["h"] == pytest.approx(p * config.robot.ts, rel=1e-12)
+        # At h ~ 32 ms (4 KB) the bound gives r 0.2 %, r' 1 %, r'' 5 % of max |r^(j)| with room, and so the
+        # report; the default budget's coarser knots keep r and r' within those.
         peak = np.max(np.abs(samples), axis=0)
-        assert np.all(bound / peak <= [2e-3, 1e-2, 5e-2]), bound / peak
+        assert np.all(bound[:2] / peak[:2] <= [2e-3, 1e-2]), bound / peak
+        layout = json.loads((gen / "layout.json").read_text())
+        _, fine = robot_files(replace(config, robot=replace(config.robot, reference_bytes=4096)), layout)
+        fine_bound = _spline_bound(fine, samples, fracs)
+        assert np.all(np.array(fine["max_err"]) <= fine_bound), (fine["max_err"], fine_bound)
+        assert np.all(fine_bound / peak <= [2e-3, 1e-2, 5e-2]), fine_bound / peak
     else:
         start = report["start_period"]
         assert start == math.ceil(1.0007 / config.robot.ts) and not values[:start].any()     # 0 before the step
@@ -216,7 +232,7 @@ def test_the_tables_are_in_avr_flash_within_the_budget(name, generated, tmp_path
 @pytest.mark.parametrize("name", ["example1", "sine", "step"])
 def test_reference_eval_costs_under_2000_avr_cycles(name, generated, tmp_path):
     """Every period of the reference timed in simavr (cycle-accurate): the aim is under 2,000 cycles of the
-    32,000 of a 2 ms period (the controller's step takes ~18,200)."""
+    40,000 of a 2.5 ms period (the controller's step takes ~19,000)."""
     from hil.emulators import run_simavr
     _, gen, _ = generated(name)
     elf = tmp_path / "cycles.elf"
@@ -246,7 +262,10 @@ def test_robot_files_refuses_what_the_robot_cannot_run(generated):
     assert refused(config, {**layout, "numeric": "float"}) == "--numeric"
     assert refused(config, {**layout, "ts": 0.001}) == "robot.ts"             # a controller at 1 ms
     robot = config.robot
-    assert refused(replace(config, robot=replace(robot, max_step_rate=6000))) == "robot.max_step_rate"   # 0.82 m/s
+    speed = float(np.max(np.abs(_float_reference(config)[:, 1])))            # the reference's top speed, m/s
+    short = math.floor(speed / robot.metres_per_microstep)                   # microsteps/s just short of it
+    assert refused(replace(config, robot=replace(robot, max_step_rate=short))) == "robot.max_step_rate"
+    robot_files(replace(config, robot=replace(robot, max_step_rate=short + 1)), layout)     # just beyond: runs
     assert refused(replace(config, robot=replace(robot, max_acceleration=3.0))) == "robot.max_acceleration"
     wall = replace(robot.rangefinder, wall_distance=0.6)                      # the wall 0.1 m away at r = 0.5
     assert refused(replace(config, robot=replace(robot, rangefinder=wall))) == "robot.rangefinder.wall_distance"
@@ -262,23 +281,34 @@ def test_a_larger_budget_gives_a_finer_table_and_smaller_errors(generated):
 
 
 def test_a_tolerance_met_takes_the_coarsest_table_that_meets_it(generated):
-    config, gen, report = generated("step")
-    assert max(report["max_err_rel"]) <= report["tolerance"]
+    """At a budget of 4 KB, where the step's finest table meets the default tolerance (at 2 KB it does not)."""
+    config, gen, _ = generated("step")
     layout = json.loads((gen / "layout.json").read_text())
-    _, coarser = robot_files(replace(config, robot=replace(config.robot, reference_tolerance=1e-2)), layout)
+    robot = replace(config.robot, reference_bytes=4096)
+    _, report = robot_files(replace(config, robot=robot), layout)
+    assert max(report["max_err_rel"]) <= report["tolerance"]
+    _, coarser = robot_files(replace(config, robot=replace(robot, reference_tolerance=1e-2)), layout)
     assert coarser["periods_per_knot"] > report["periods_per_knot"] and coarser["bytes"] < report["bytes"]
     assert max(coarser["max_err_rel"]) <= 1e-2
 
 
-def test_it3gen_generate_writes_the_robot_files_and_reports_the_table(tmp_path, capsys):
+def test_it3gen_generate_writes_the_robot_files_and_reports_the_table(generated, tmp_path, capsys):
+    """The example as it is: the table of the robot's ts and budget (the report of
+    test_spline_matches_the_float_reference_within_its_bound[example1])."""
+    _, _, report = generated("example1")
+    capsys.readouterr()
     assert main(["generate", str(EXAMPLE), "--out", str(tmp_path / "gen")]) == 0
     out = capsys.readouterr().out
     assert "robot_config.h, robot_tables.c" in out
     line = next(line for line in out.splitlines() if line.startswith("robot reference: "))
-    assert "spline of 939 knots every 16 periods" in line and "bytes of 4,096" in line and "r''" in line
-    assert "#define ROBOT_TS_US                   2000u" in (tmp_path / "gen" / "robot_config.h").read_text()
+    config = load_config(EXAMPLE)
+    robot = config.robot
+    assert f"spline of {report['knots']} knots every {report['periods_per_knot']} periods" in line
+    assert f"{report['bytes']:,} bytes of {robot.reference_bytes:,}" in line and "r''" in line
+    ts_us = f"#define ROBOT_TS_US                   {round(robot.ts * 1e6)}u"
+    assert ts_us in (tmp_path / "gen" / "robot_config.h").read_text()
     layout = json.loads((tmp_path / "gen" / "layout.json").read_text())
-    assert layout["ts"] == 0.002                                              # the robot's controller
+    assert layout["ts"] == robot.ts != config.ts                              # the robot's controller
 
 
 def test_a_controller_not_the_robots_comes_without_robot_files(tmp_path):
@@ -289,12 +319,15 @@ def test_a_controller_not_the_robots_comes_without_robot_files(tmp_path):
 
 
 def test_a_table_beyond_65535_periods_counts_them_in_32_bits(generated, tmp_path):
-    """140 s at 2 ms: reference.c's 32-bit span (its 16-bit one serves the examples); on the host within the
-    report, on the AVR it compiles."""
+    """70,000 periods of the robot's ts (175 s at 2.5 ms) in a 4 KB table (2 KB holds none of them):
+    reference.c's 32-bit span (its 16-bit one serves the examples); on the host within the report, on the
+    AVR it compiles."""
     config, gen, _ = generated("example1")
     layout = json.loads((gen / "layout.json").read_text())
-    (tmp_path / "design.toml").write_text(EXAMPLE.read_text().replace("duration = 30.0", "duration = 140.0"))
+    duration = round(70_000 * config.robot.ts, 9)
+    (tmp_path / "design.toml").write_text(EXAMPLE.read_text().replace("duration = 30.0", f"duration = {duration!r}"))
     long_config = design_config(load_config(tmp_path / "design.toml"))
+    long_config = replace(long_config, robot=replace(long_config.robot, reference_bytes=4096))
     files, report = robot_files(long_config, layout)
     assert report["kind"] == "spline" and report["hold_period"] - report["start_period"] > 0xFFFF
     for name, text in files.items():

@@ -33,7 +33,8 @@ CASE_TIMEOUT_S = 60
 
 CASES = [
     "step_init", "step_en_polarity", "step_forward", "step_reverse", "step_long_intervals", "step_min_clamp",
-    "step_change_at_boundary", "step_long_change", "step_stop", "step_hsi_clock", "step_under_load",
+    "step_retime_shorter", "step_retime_longer", "step_retime_reverse", "step_retime_due",
+    "step_retime_from_standstill", "step_retime_sweep", "step_stop", "step_hsi_clock", "step_under_load",
     "i2c_setup", "i2c_setup_hsi", "i2c_who_am_i", "i2c_read_1", "i2c_read_2", "i2c_read_14", "i2c_read_lengths",
     "i2c_write", "i2c_nack", "i2c_data_nack", "i2c_stuck_sb", "i2c_stuck_sda", "i2c_stuck_forever",
     "i2c_boot_recovery", "i2c_async",
@@ -52,8 +53,37 @@ DEFECTS = [
      "uint8_t high = (uint8_t)!reverse;"),
     ("step_forward", "    if (timer_hz != hal_cpu_hz()) timer_hz *= 2u;", ""),
     ("step_long_intervals", "uint32_t step = delay > 0xFFFFu ? ARM_CHUNK : delay;", "uint32_t step = delay;"),
-    ("step_change_at_boundary", "    } else if (s->running) {", "    } else if (0) {"),
-    ("step_long_change", "    } else if (s->running) {", "    } else if (0) {"),
+    # a running channel restarted from the command
+    ("step_retime_shorter", "    } else if (s->running) {", "    } else if (0) {"),
+    ("step_retime_reverse", "    } else if (s->running) {", "    } else if (0) {"),
+    # the re-timing removed: the next pulse as armed, the command from it (the old contract)
+    ("step_retime_shorter", "    if (TIM2_SR & TIM_SR_CCIF(ch)) return 0;",
+     "    if ((TIM2_SR & TIM_SR_CCIF(ch)) || 1) return 0;"),
+    ("step_retime_longer", "    if (TIM2_SR & TIM_SR_CCIF(ch)) return 0;",
+     "    if ((TIM2_SR & TIM_SR_CCIF(ch)) || 1) return 0;"),
+    ("step_retime_from_standstill", "    if (TIM2_SR & TIM_SR_CCIF(ch)) return 0;",
+     "    if ((TIM2_SR & TIM_SR_CCIF(ch)) || 1) return 0;"),
+    # a due compare re-timed (its pulse dropped)
+    ("step_retime_due", "    if (TIM2_SR & TIM_SR_CCIF(ch)) return 0;\n", ""),
+    # a compare falling due during the re-timing leaves its flag: its interrupt on the re-timed compare
+    ("step_retime_sweep",
+     "    TIM2_SR = ~TIM_SR_CCIF(ch);                     /* the old compare, had it come meanwhile */\n", ""),
+    # no minimum from now
+    ("step_retime_shorter", "interval - since > ROBOT_STEP_MIN_TICKS ? interval - since : ROBOT_STEP_MIN_TICKS;",
+     "interval - since > 2u ? interval - since : 2u;"),
+    # re-timed from the command instead of the last pulse
+    ("step_retime_shorter", "since = s->interval > ahead ? s->interval - ahead : 0u;", "since = 0u * ahead;"),
+    # the steps of a long wait left out of the time to the armed pulse
+    ("step_retime_shorter", "ahead = ((TIM2_CCR(ch) - cnt) & 0xFFFFu) + s->remaining;",
+     "ahead = ((TIM2_CCR(ch) - cnt) & 0xFFFFu);"),
+    # the interval being timed not tracked by the ISR (a second command timed from a stale one)
+    ("step_retime_shorter", "        s->interval = s->next_interval;\n", ""),
+    # DIR left to the ISR (after the next pulse)
+    ("step_retime_reverse", "if (stepper_retime(ch, interval_ticks) && rev != s->reverse) {",
+     "if (stepper_retime(ch, interval_ticks) && 0) {"),
+    # DIR changed at the command also when the compare is due (just before its pulse)
+    ("step_retime_due", "if (stepper_retime(ch, interval_ticks) && rev != s->reverse) {",
+     "if ((stepper_retime(ch, interval_ticks) || 1) && rev != s->reverse) {"),
     ("step_stop", "        TIM2_DIER &= ~TIM_DIER_CCIE(ch);\n        s->running = 0u;\n",
      "        TIM2_DIER &= ~TIM_DIER_CCIE(ch);\n"),
     ("i2c_who_am_i", "        I2C1_CR1 &= ~I2C_CR1_ACK;                    /* NACK the only byte */\n", ""),

@@ -35,15 +35,17 @@ void vrobot_sharp_attach(vrobot_sharp_t *s, avr_t *avr, const vrobot_params_t *p
     s->noise_std = p->range_noise;
     s->range_lost_at = range_lost_at;
     s->obstacle_at = obstacle_at;
-    s->obstacle_distance = fmax(VROBOT_SHARP_OBSTACLE_M, p->calibration_metres[0]);
+    s->obstacle_distance = fmax(VROBOT_SHARP_OBSTACLE_M, p->calibration_metres[0] + VROBOT_SHARP_OBSTACLE_INSIDE_M);
     vrobot_noise_init(&s->range_noise, p->seed, VROBOT_STREAM_RANGE);
     vrobot_noise_init(&s->obstacle_noise, p->seed, VROBOT_STREAM_OBSTACLE);
     s->range_volts = s->obstacle_volts = 0.0;
 }
 
+/* The millivolts given to simavr's ADC, which converts them as mV * 1023 / AREF: scaled by 1024/1023 so
+ * that the count is the datasheet's Vin * 1024 / AREF (truncated), as on the part. */
 static uint32_t millivolts(double volts)
 {
-    return (uint32_t)lround(fmin(fmax(volts, 0.0), VROBOT_SUPPLY_MV / 1000.0) * 1000.0);
+    return (uint32_t)lround(fmin(fmax(volts, 0.0), VROBOT_SUPPLY_MV / 1000.0) * 1000.0 * 1024.0 / 1023.0);
 }
 
 void vrobot_sharp_update(vrobot_sharp_t *s, double position, double t)

@@ -24,7 +24,8 @@
 
 #define VROBOT_SHARP_PEAK_M 0.15      /* m, the GP2Y0A02's output peaks here */
 #define VROBOT_SHARP_FAR_V 0.4        /* V, its output with nothing in range */
-#define VROBOT_SHARP_OBSTACLE_M 0.10  /* m, the obstacle fault's object */
+#define VROBOT_SHARP_OBSTACLE_M 0.10  /* m, the obstacle fault's object ... */
+#define VROBOT_SHARP_OBSTACLE_INSIDE_M 0.02   /* ... at least this far inside the curve's near end (its noise) */
 #define VROBOT_SUPPLY_MV 5000u        /* VCC = AVCC = AREF */
 
 typedef struct {

@@ -27,6 +27,10 @@
 #include "stepper_profile.h"
 #include "telemetry.h"
 
+#if ROBOT_TELEMETRY_EVERY % 2 != 0
+#error "ROBOT_TELEMETRY_EVERY must be even: the obstacle rangefinder has the odd periods"
+#endif
+
 #define BIAS_SAMPLES 32u          /* IMU readings averaged at rest for the accelerometer's bias */
 #define ORIGIN_SHIFT 7u           /* 2^7 rangefinder sweeps averaged at rest for odometry's origin */
 #define ADC_WAIT_MS 20u           /* the self-test's bound on the first conversions */
@@ -40,6 +44,12 @@ static const stepper_profile_cfg_t k_drive = {
 static const mpu6050_cfg_t k_imu = { ROBOT_IMU_DLPF, ROBOT_IMU_ACCEL_FS, ROBOT_IMU_GYRO_FS, ROBOT_IMU_SAMPLE_DIV };
 static const sharp_cfg_t k_range = {
     robot_range_cal_mv, robot_range_cal_um, ROBOT_RANGE_CAL_N, ROBOT_RANGE_MIN_UM, ROBOT_RANGE_MAX_UM,
+    ROBOT_RANGE_MEDIAN, ROBOT_ADC_BITS, ROBOT_ADC_VREF_MV,
+};
+/* The obstacle rangefinder: the same curve; a reading is "far" only beyond the curve's span (an object
+ * nearer than the position window is exactly what it looks for). */
+static const sharp_cfg_t k_obstacle = {
+    robot_range_cal_mv, robot_range_cal_um, ROBOT_RANGE_CAL_N, 0, ROBOT_RANGE_MAX_UM,
     ROBOT_RANGE_MEDIAN, ROBOT_ADC_BITS, ROBOT_ADC_VREF_MV,
 };
 static const measure_cfg_t k_measure = {
@@ -183,7 +193,10 @@ static void self_test(void)
 
 /* ---- one period ------------------------------------------------------------------------ */
 
-static void read_sensors(void)
+/* The sensors of period k.  The obstacle rangefinder is read in the odd periods only: the even ones
+ * carry the telemetry (ROBOT_TELEMETRY_EVERY is even), and the two together would crowd the AVR's
+ * period; its check then counts pairs of periods. */
+static void read_sensors(uint32_t k)
 {
     uint16_t counts;
     int8_t imu = robot_i2c_poll();                  /* the burst started last period */
@@ -198,8 +211,8 @@ static void read_sensors(void)
         safety_check(&g_safety, SAFETY_RANGE, 1u);  /* no conversion: a stuck ADC */
     }
 #if ROBOT_OBSTACLE_UM > 0
-    if (robot_adc_latest(ROBOT_ADC_OBSTACLE_CH, &counts)) {
-        uint8_t far = sharp_update(&g_obstacle, &k_range, counts);
+    if ((k & 1u) && robot_adc_latest(ROBOT_ADC_OBSTACLE_CH, &counts)) {
+        uint8_t far = sharp_update(&g_obstacle, &k_obstacle, counts);
         safety_check(&g_safety, SAFETY_OBSTACLE, !far && g_obstacle.distance_um < (int32_t)ROBOT_OBSTACLE_UM);
     }
 #endif
@@ -242,7 +255,7 @@ static void period(uint32_t k)
 {
     switch (robot_status.state) {
     case ROBOT_STATE_RUNNING:
-        read_sensors();
+        read_sensors(k);
         control(k);
         if (safety_must_stop(&g_safety)) {
 #if ROBOT_ON_FAULT == ROBOT_ON_FAULT_DISABLE

@@ -364,7 +364,7 @@ static void advance(uint32_t ticks)
         if (count == mem16(OCR1A)) tifr |= BIT(OCF1A);
         if (count == mem16(OCR1B)) tifr |= BIT(OCF1B);
         if (count == 0u) tifr |= BIT(TOV1);
-        mem[TIFR1] = tifr;
+        mem[TIFR1] = (uint8_t)(tifr | REGMODEL_TIFR1_MARK);
         if (twi.op != TWI_NONE && now >= twi.done_at) twi_complete();
         if (adc.converting && now >= adc.done_at) adc_complete();
         if (uart.shifting && now >= uart.done_at) uart_complete();
@@ -386,8 +386,16 @@ static void settle(void)
         } else if (a == ADCSRA) {
             adc_written(mem[ADCSRA]);
         } else if (a == TIFR1) {
-            tifr &= (uint8_t)~mem[TIFR1];           /* written 1: cleared */
-            mem[TIFR1] = tifr;
+            uint8_t v = mem[TIFR1];
+            if (v & REGMODEL_TIFR1_MARK) {          /* a read (the value shown), or a read-modify-write */
+                if (v != (uint8_t)(tifr | REGMODEL_TIFR1_MARK)) {
+                    fail("TIFR1 read-modify-written: on the AVR that clears every flag set");
+                    tifr &= (uint8_t)~v;
+                }
+            } else {
+                tifr &= (uint8_t)~v;                /* written: a 1 clears its flag */
+            }
+            mem[TIFR1] = (uint8_t)(tifr | REGMODEL_TIFR1_MARK);
         }
     }
     if (!(mem[TWCR] & REGMODEL_TWCR_MARK)) twi_written(mem[TWCR]);
@@ -414,12 +422,12 @@ static void take_interrupts(void)
         }
         if ((tifr & BIT(OCF1A)) && (mem[TIMSK1] & BIT(OCIE1A))) {
             tifr &= (uint8_t)~BIT(OCF1A);
-            mem[TIFR1] = tifr;
+            mem[TIFR1] = (uint8_t)(tifr | REGMODEL_TIFR1_MARK);
             pins.compa_isr++;
             call_isr(TIMER1_COMPA_vect);
         } else if ((tifr & BIT(OCF1B)) && (mem[TIMSK1] & BIT(OCIE1B))) {
             tifr &= (uint8_t)~BIT(OCF1B);
-            mem[TIFR1] = tifr;
+            mem[TIFR1] = (uint8_t)(tifr | REGMODEL_TIFR1_MARK);
             pins.compb_isr++;
             call_isr(TIMER1_COMPB_vect);
         } else if ((mem[UCSR0B] & BIT(UDRIE0)) && uart.udre) {
@@ -538,6 +546,7 @@ void regmodel_reset(void)
     now = 0u;
     in_isr = 0u;
     tifr = 0u;
+    mem[TIFR1] = REGMODEL_TIFR1_MARK;
     error[0] = '\0';
     twi.pub.address = 0x68u;
     twi.status = TW_NO_INFO;

@@ -20,12 +20,14 @@
  *   USART0    UDR0 into the transmit buffer and shift register (a byte per 160 cycles: 1 Mbaud)
  *   watchdog  the avr-libc sequences, and the rule that WDE stays on while MCUSR.WDRF is set
  *
- * How the model sees a write: registers the board only writes (UDR0, ADCSRA, TIFR1) take
- * every access as a write; a 16-bit access to OCR1A/B counts as a write (TEMP).  TWCR is
- * read and written: the model keeps its reserved bit 1 (REGMODEL_TWCR_MARK) set in what it
- * stores, so a whole-register write by the code (which never sets that bit) shows as the
- * bit gone.  A read-modify-write of TWCR is not seen (it is wrong on hardware too: it clears
- * TWINT).  Misuse the model notices (a UDR0 write with UDRE0 clear, a TWI step in a state
+ * How the model sees a write: registers the board only writes (UDR0, ADCSRA) take every
+ * access as a write; a 16-bit access to OCR1A/B counts as a write (TEMP).  TWCR and TIFR1
+ * are read and written: the model keeps a reserved bit (REGMODEL_TWCR_MARK, bit 1 of TWCR;
+ * REGMODEL_TIFR1_MARK, bit 7 of TIFR1) set in what it stores, so a whole-register write by
+ * the code (which never sets that bit) shows as the bit gone.  A read-modify-write of TWCR
+ * is not seen (it is wrong on hardware too: it clears TWINT); one of TIFR1 that changes the
+ * value shown is an error (it clears every flag set), one that does not is taken as a read.
+ * Misuse the model notices (a UDR0 write with UDRE0 clear, a TWI step in a state
  * where it means nothing, an interrupt storm, ...) is kept as regmodel_error().
  */
 #ifndef REGMODEL_H
@@ -34,6 +36,7 @@
 #include <stdint.h>
 
 #define REGMODEL_TWCR_MARK 0x02u
+#define REGMODEL_TIFR1_MARK 0x80u
 #define REGMODEL_LOG 4096u              /* entries kept of each log */
 #define REGMODEL_UART_TICKS 160u        /* cycles per byte: 10 bits at 1 Mbaud, 16 MHz */
 

@@ -192,45 +192,270 @@ static void test_stepper_intervals(void)
     }
 }
 
-/* A new interval and direction while running: the next pulse keeps the old schedule and
- * direction, DIR changes right after it, the pulses after it follow the new command. */
-static void test_stepper_change_at_pulse(void)
+/* ==== a new command while running (robot_hal.h): the next pulse one new interval after the last
+ * pulse, at least ROBOT_STEP_MIN_TICKS after the command, in the new direction ==== */
+
+#define RISE_LATENCY 64u                 /* a compare written by the command to its rise, at most */
+
+typedef struct {
+    uint32_t last;                       /* the last rise before the command took the channel */
+    uint32_t tc, tc_end;                 /* the command called, returned */
+    uint32_t n0;                         /* log index of the first rise after the command */
+    uint32_t dir_changes;                /* DIR edges before the command */
+} command_at_t;
+
+/* Channel 0 forwards at `from` ticks; `after` cycles after its `pulses`-th rise the command (to, reverse). */
+static command_at_t command_after_pulse(uint32_t from, uint32_t pulses, uint32_t after, uint32_t to,
+                                        uint8_t reverse)
 {
     const regmodel_steps_t *c = &regmodel_pins()->ch[0];
-    uint32_t boundary, k, dir_changes;
+    command_at_t k;
     boot();
     robot_stepper_init();
-    robot_stepper_command(0u, 5000u, 0u);
-    run_to_pulses(0u, 3u, 100000u);
-    regmodel_run(2000u);
-    dir_changes = c->dir_changes;
-    robot_stepper_command(0u, 9000u, 1u);
-    regmodel_sync();
-    CHECK(c->dir_changes == dir_changes, "DIR changed at the command, not at a pulse");
-    run_to_pulses(0u, 8u, 100000u);
+    robot_stepper_command(0u, from, 0u);
+    run_to_pulses(0u, pulses, (pulses + 1u) * from);
+    k.last = c->last_rise;
+    if (regmodel_now() - k.last < after) regmodel_run(after - (regmodel_now() - k.last));
+    k.dir_changes = c->dir_changes;
+    k.tc = regmodel_now();
+    robot_stepper_command(0u, to, reverse);
+    k.tc_end = regmodel_now();
+    k.last = c->last_rise;                          /* a compare taken before the command locked */
+    k.n0 = c->n;
+    return k;
+}
+
+/* The contract's next pulse: last + to, or, when that is less than ROBOT_STEP_MIN_TICKS after the
+ * command, ROBOT_STEP_MIN_TICKS after the moment the command read the counter (in tc..tc_end). */
+static int next_pulse_ok(const command_at_t *k, uint32_t rise, uint32_t to)
+{
+    uint32_t at = k->last + to;
+    if ((int32_t)(at - (k->tc_end + ROBOT_STEP_MIN_TICKS)) >= 0) return rise == at;
+    return (int32_t)(rise - at) >= 0 && (int32_t)(rise - (k->tc + ROBOT_STEP_MIN_TICKS)) >= 0
+           && (int32_t)(rise - (k->tc_end + ROBOT_STEP_MIN_TICKS + RISE_LATENCY)) < 0;
+}
+
+/* Every pulse counted as DIR showed at its rise (left: DIR high forwards). */
+static void check_position_by_dir(int line)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    int32_t want = 0;
+    uint32_t k;
+    for (k = 0u; k < c->n; k++) want += c->dir_high[k] ? 1 : -1;
+    check(c->n == c->pulses && robot_stepper_position(0) == want, line, "position %ld, the pulses by DIR %ld",
+          (long)robot_stepper_position(0), (long)want);
+}
+
+/* A command (from, after, to, reverse) while running: the next pulse as the contract has it, the
+ * ones after it `to` apart, all in the new direction, DIR changed at the command only. */
+static void check_retime(uint32_t from, uint32_t after, uint32_t to, uint8_t reverse, int line)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    command_at_t k = command_after_pulse(from, 3u, after, to, reverse);
+    uint32_t i, setup;
+    if (to < ROBOT_STEP_MIN_TICKS) to = ROBOT_STEP_MIN_TICKS;
+    run_to_pulses(0u, k.n0 + 4u, 5u * (to + from));
     regmodel_run(100u);
-    CHECK(c->n == 8u, "%lu pulses", (unsigned long)c->n);
-    if (c->n < 8u) return;
-    boundary = 3u;                                  /* the 4th pulse: the old schedule, the old direction */
-    for (k = 1u; k <= boundary; k++) {
-        CHECK(c->rise[k] - c->rise[k - 1u] == 5000u, "pulse %lu at +%lu, not +5000", (unsigned long)k,
-              (unsigned long)(c->rise[k] - c->rise[k - 1u]));
-        CHECK(c->dir_high[k] == 1u, "pulse %lu (up to the one after the command) reversed", (unsigned long)k);
+    check(c->n == k.n0 + 4u, line, "from %lu, %lu after a pulse, to %lu: %lu pulses after the command, not 4",
+          (unsigned long)from, (unsigned long)after, (unsigned long)to, (unsigned long)(c->n - k.n0));
+    if (c->n != k.n0 + 4u) return;
+    check(next_pulse_ok(&k, c->rise[k.n0], to), line,
+          "from %lu, %lu after a pulse, to %lu: the next pulse %lu after the last, the command %lu..%lu after it",
+          (unsigned long)from, (unsigned long)after, (unsigned long)to, (unsigned long)(c->rise[k.n0] - k.last),
+          (unsigned long)(k.tc - k.last), (unsigned long)(k.tc_end - k.last));
+    check_intervals(0u, k.n0, to, line);
+    for (i = 0u; i < c->n; i++) {
+        uint8_t want = i < k.n0 ? 1u : (uint8_t)!reverse;
+        check(c->dir_high[i] == want, line, "from %lu, %lu after a pulse, to %lu: pulse %lu with DIR %u",
+              (unsigned long)from, (unsigned long)after, (unsigned long)to, (unsigned long)i, (unsigned)c->dir_high[i]);
     }
-    for (k = boundary + 1u; k < c->n; k++) {
-        CHECK(c->rise[k] - c->rise[k - 1u] == 9000u, "pulse %lu at +%lu, not +9000", (unsigned long)k,
-              (unsigned long)(c->rise[k] - c->rise[k - 1u]));
-        CHECK(c->dir_high[k] == 0u, "pulse %lu not reversed", (unsigned long)k);
+    check(c->dir_changes == k.dir_changes + (reverse ? 1u : 0u), line, "DIR changed %lu times at the command",
+          (unsigned long)(c->dir_changes - k.dir_changes));
+    if (reverse) {
+        setup = c->rise[k.n0] - c->last_dir_change;
+        check(c->last_dir_change >= k.tc && c->last_dir_change <= k.tc_end, line, "DIR not changed by the command");
+        check(setup + (k.tc_end - k.tc) >= ROBOT_STEP_MIN_TICKS, line, "DIR set up %lu cycles before the pulse",
+              (unsigned long)setup);
     }
-    CHECK(c->dir_changes == dir_changes + 1u, "DIR changed %lu times", (unsigned long)(c->dir_changes - dir_changes));
-    CHECK(c->last_dir_change > c->rise[boundary] && c->last_dir_change < c->rise[boundary] + 200u,
-          "DIR changed %ld cycles after the boundary pulse", (long)(int32_t)(c->last_dir_change - c->rise[boundary]));
-    CHECK(c->dir_while_high == 0u, "DIR changed while STEP was high");
-    CHECK(c->rise[boundary + 1u] - c->last_dir_change >= 9000u - 200u,
-          "DIR set up only %lu cycles before the first reversed pulse",
-          (unsigned long)(c->rise[boundary + 1u] - c->last_dir_change));
-    CHECK(robot_stepper_position(0) == 0, "position %ld, not 4 forwards - 4 backwards",
-          (long)robot_stepper_position(0));
+    check(c->dir_while_high == 0u, line, "DIR changed while STEP was high");
+    check(robot_stepper_position(0) == (int32_t)k.n0 - (reverse ? 4 : -4), line, "position %ld, not %ld",
+          (long)robot_stepper_position(0), (long)((int32_t)k.n0 - (reverse ? 4 : -4)));
+}
+
+/* A shorter interval: the pending pulse re-timed to last + new, not earlier than MIN after the command
+ * (within one compare step, in the first step of a long interval, in its half-wrap waits, to a long one),
+ * and a second command timed from the pulses of the first (not from the re-timed interval). */
+static void test_stepper_retime_shorter(void)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    command_at_t k;
+    check_retime(20000u, 3000u, 6000u, 0u, __LINE__);      /* 14000 cycles earlier than armed */
+    check_retime(20000u, 5000u, 6000u, 0u, __LINE__);      /* last + 6000 is 1000 after the command: MIN */
+    check_retime(20000u, 12000u, 6000u, 0u, __LINE__);     /* last + 6000 has passed: MIN after the command */
+    check_retime(20000u, 3000u, 1000u, 0u, __LINE__);      /* raised to MIN, MIN after the command */
+    check_retime(100000u, 20000u, 70000u, 0u, __LINE__);   /* in the first compare step of a long interval */
+    check_retime(100000u, 60000u, 65000u, 0u, __LINE__);   /* in its half-wrap waits */
+    check_retime(300000u, 1000u, 131072u, 0u, __LINE__);   /* to a long interval, re-armed in half wraps */
+
+    k = command_after_pulse(20000u, 2u, 12000u, 6000u, 0u); /* its pulse MIN after it, then 6000 apart */
+    run_to_pulses(0u, k.n0 + 2u, 20000u);
+    CHECK(c->n == k.n0 + 2u, "%lu pulses after the first command, not 2", (unsigned long)(c->n - k.n0));
+    if (c->n != k.n0 + 2u) return;
+    k.last = c->last_rise;
+    regmodel_run(1000u - (regmodel_now() - k.last));
+    k.tc = regmodel_now();
+    robot_stepper_command(0u, 3000u, 0u);                   /* 1000 after a pulse: the next one 2000 later */
+    k.tc_end = regmodel_now();
+    k.n0 = c->n;
+    run_to_pulses(0u, k.n0 + 2u, 10000u);
+    CHECK(c->n == k.n0 + 2u, "%lu pulses after the second command, not 2", (unsigned long)(c->n - k.n0));
+    if (c->n != k.n0 + 2u) return;
+    CHECK(next_pulse_ok(&k, c->rise[k.n0], 3000u), "the second command: the next pulse %lu after the last, not 3000",
+          (unsigned long)(c->rise[k.n0] - k.last));
+    check_intervals(0u, k.n0, 3000u, __LINE__);
+}
+
+/* A longer interval delays the pending pulse to last + new. */
+static void test_stepper_retime_longer(void)
+{
+    check_retime(5000u, 2000u, 9000u, 0u, __LINE__);
+    check_retime(5000u, 4500u, 6000u, 0u, __LINE__);       /* last + 6000: 1500 after the command, MIN */
+    check_retime(5000u, 1000u, 200000u, 0u, __LINE__);     /* beyond 16 bits */
+    check_retime(70000u, 50000u, 300000u, 0u, __LINE__);   /* from the waits of a long one */
+}
+
+/* A direction change takes effect on the very next pulse (DIR written at the command, the pulse at
+ * least MIN away), at the old interval, a shorter or a longer one. */
+static void test_stepper_retime_reverse(void)
+{
+    check_retime(5000u, 2000u, 5000u, 1u, __LINE__);
+    check_retime(5000u, 4900u, 3000u, 1u, __LINE__);       /* MIN after the command */
+    check_retime(5000u, 1000u, 8000u, 1u, __LINE__);
+    check_retime(100000u, 40000u, 4000u, 1u, __LINE__);
+}
+
+/* A compare already due (its flag set, the interrupt held off) is not disturbed: its pulse comes at
+ * once, the next one a new interval after it; each pulse counted as DIR showed. */
+static void test_stepper_retime_due(void)
+{
+    static const uint8_t reverse[] = {0u, 1u};
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    size_t i;
+    for (i = 0u; i < sizeof reverse; i++) {
+        uint32_t last, tc_end, n0;
+        uint16_t ocr;
+        boot();
+        robot_stepper_init();
+        robot_stepper_command(0u, 5000u, 0u);
+        run_to_pulses(0u, 3u, 20000u);
+        last = c->last_rise;
+        regmodel_poke(SREG, 0u);                    /* the interrupts held off past the compare */
+        regmodel_run(5000u + 200u - (regmodel_now() - last));
+        ocr = regmodel_peek16(OCR1A);
+        CHECK(regmodel_peek(TIFR1) & BIT(OCF1A), "test premise: the compare not due");
+        robot_stepper_command(0u, 2000u, reverse[i]);
+        tc_end = regmodel_now();
+        CHECK(regmodel_peek16(OCR1A) == ocr, "reverse %u: the due compare moved by %d", (unsigned)reverse[i],
+              (int)(int16_t)(uint16_t)(regmodel_peek16(OCR1A) - ocr));
+        n0 = c->n;
+        regmodel_poke(SREG, 0x80u);
+        run_to_pulses(0u, n0 + 4u, 20000u);
+        regmodel_run(100u);
+        CHECK(c->n == n0 + 4u, "reverse %u: %lu pulses after the command", (unsigned)reverse[i],
+              (unsigned long)(c->n - n0));
+        if (c->n != n0 + 4u) continue;
+        CHECK(c->rise[n0] - tc_end < RISE_LATENCY, "reverse %u: the due pulse %lu cycles after the command",
+              (unsigned)reverse[i], (unsigned long)(c->rise[n0] - tc_end));
+        CHECK(c->rise[n0 + 1u] == last + 5000u + 2000u, "reverse %u: the pulse after it %ld cycles after the "
+              "due compare, not the new 2000", (unsigned)reverse[i], (long)(c->rise[n0 + 1u] - (last + 5000u)));
+        check_intervals(0u, n0 + 1u, 2000u, __LINE__);
+        for (n0 = n0 + 1u; n0 < c->n; n0++)
+            CHECK(c->dir_high[n0] == (uint8_t)!reverse[i], "reverse %u: pulse %lu with DIR %u", (unsigned)reverse[i],
+                  (unsigned long)n0, (unsigned)c->dir_high[n0]);
+        CHECK(c->dir_while_high == 0u, "DIR changed while STEP was high");
+        check_position_by_dir(__LINE__);
+    }
+}
+
+/* From a standstill with a long first interval (0.5 s), a short command pulses MIN after it, and a
+ * ramp of commands every 5 ms follows each at once (before, the first 0.5 s of commands were lost). */
+static void test_stepper_retime_from_standstill(void)
+{
+    static const uint32_t ramp[] = {40000u, 20000u, 12000u, 8000u, 6000u, 4000u};
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    uint32_t tc, tc_end, t0, i, k;
+    boot();
+    robot_stepper_init();
+    robot_stepper_command(0u, 8000000u, 0u);
+    regmodel_run(10u * TICKS_PER_MS);
+    tc = regmodel_now();
+    robot_stepper_command(0u, 4000u, 0u);
+    tc_end = regmodel_now();
+    regmodel_run(ROBOT_STEP_MIN_TICKS + RISE_LATENCY + 5u * 4000u);
+    CHECK(c->n == 6u, "%lu pulses in MIN + 5 intervals of the command, not 6", (unsigned long)c->n);
+    CHECK(c->n > 0u && c->rise[0] - tc >= ROBOT_STEP_MIN_TICKS
+              && c->rise[0] - tc_end < ROBOT_STEP_MIN_TICKS + RISE_LATENCY,
+          "the first pulse %lu cycles after the command, not MIN", (unsigned long)(c->n ? c->rise[0] - tc : 0u));
+    check_intervals(0u, 0u, 4000u, __LINE__);
+
+    boot();
+    robot_stepper_init();
+    robot_stepper_command(0u, 8000000u, 0u);
+    regmodel_run(5u * TICKS_PER_MS);
+    t0 = regmodel_now();
+    for (i = 0u; i < sizeof ramp / sizeof ramp[0]; i++) {
+        uint32_t n0 = c->n;
+        tc = regmodel_now();
+        robot_stepper_command(0u, ramp[i], 0u);
+        regmodel_run(5u * TICKS_PER_MS - (regmodel_now() - tc));
+        CHECK(c->n >= n0 + 5u * TICKS_PER_MS / ramp[i] - 1u, "ramp %lu: %lu pulses in 5 ms at %lu", (unsigned long)i,
+              (unsigned long)(c->n - n0), (unsigned long)ramp[i]);
+        for (k = n0 + 1u; k < c->n; k++)
+            CHECK(c->rise[k] - c->rise[k - 1u] >= ramp[i], "ramp %lu: pulses %lu cycles apart, below %lu",
+                  (unsigned long)i, (unsigned long)(c->rise[k] - c->rise[k - 1u]), (unsigned long)ramp[i]);
+    }
+    CHECK(c->n > 0u && c->rise[0] - t0 < ROBOT_STEP_MIN_TICKS + RISE_LATENCY, "the first pulse %lu cycles after "
+          "the ramp's first command", (unsigned long)(c->n ? c->rise[0] - t0 : 0u));
+}
+
+/* The command at every cycle around the armed compare (and every 37th elsewhere): the next pulse as
+ * the contract has it (re-timed), or, the compare due as the command took the channel, at once and
+ * the one after it a new interval after the due compare; never both halves (a stale compare flag:
+ * the re-timed compare with the old match's interrupt). */
+static void test_stepper_retime_sweep(void)
+{
+    const regmodel_steps_t *c = &regmodel_pins()->ch[0];
+    uint32_t after, fails = 0u, dues = 0u, retimes = 0u;
+    for (after = 100u; after < 5300u; after += (after >= 4900u && after < 5100u) ? 1u : 37u) {
+        command_at_t k = command_after_pulse(5000u, 3u, after, 3000u, 1u);
+        uint32_t r1, r2;
+        int retimed, due;
+        run_to_pulses(0u, k.n0 + 3u, 20000u);
+        if (c->n != k.n0 + 3u) {
+            CHECK(0, "%lu after a pulse: %lu pulses after the command", (unsigned long)after,
+                  (unsigned long)(c->n - k.n0));
+            fails++;
+            continue;
+        }
+        r1 = c->rise[k.n0];
+        r2 = c->rise[k.n0 + 1u];
+        retimed = next_pulse_ok(&k, r1, 3000u) && r2 - r1 == 3000u && c->dir_high[k.n0] == 0u;
+        due = r1 - k.tc_end < RISE_LATENCY && r2 == k.last + 5000u + 3000u;
+        if (retimed) retimes++; else if (due) dues++;
+        if (!(retimed || due) || c->rise[k.n0 + 2u] - r2 != 3000u || c->dir_high[k.n0 + 1u] != 0u
+            || c->dir_while_high != 0u) {
+            if (fails++ < 8u)
+                CHECK(0, "%lu after a pulse (the command %lu..%lu): pulses %lu, %lu, %lu after the last, DIR %u %u",
+                      (unsigned long)after, (unsigned long)(k.tc - k.last), (unsigned long)(k.tc_end - k.last),
+                      (unsigned long)(r1 - k.last), (unsigned long)(r2 - k.last),
+                      (unsigned long)(c->rise[k.n0 + 2u] - k.last), (unsigned)c->dir_high[k.n0],
+                      (unsigned)c->dir_high[k.n0 + 1u]);
+        }
+        check_position_by_dir(__LINE__);
+    }
+    CHECK(fails == 0u, "%lu commands off the contract", (unsigned long)fails);
+    CHECK(retimes > 0u && dues > 0u, "test premise: %lu commands re-timed, %lu on a due compare",
+          (unsigned long)retimes, (unsigned long)dues);
 }
 
 static void test_stepper_stop(void)
@@ -559,12 +784,16 @@ static void test_i2c_bus_errors(void)
 
 /* ==== ADC ==== */
 
-/* Run until the ADC has converted `n` times in all (bounded: each conversion also waits for the
- * interrupt that starts the next). */
+/* Run until the ADC has converted `n` times in all, asking for a sweep all the while as the
+ * application does once a period (bounded: each conversion also waits for the interrupt that
+ * starts the next). */
 static void run_to_conversions(uint32_t n)
 {
     uint32_t t0 = regmodel_now();
-    while (regmodel_adc()->n < n && regmodel_now() - t0 < (n + 2u) * 2u * 13u * 128u) regmodel_run(1u);
+    while (regmodel_adc()->n < n && regmodel_now() - t0 < (n + 2u) * 2u * 13u * 128u) {
+        robot_adc_sweep();
+        regmodel_run(1u);
+    }
 }
 
 static void adc_boot(void)
@@ -614,6 +843,13 @@ static void test_adc_round_robin(void)
         CHECK(counts == last[k], "input %lu: %u, not the latest %u", (unsigned long)k, counts, last[k]);
     }
     CHECK(robot_adc_latest(0u, &counts) == 0u, "new conversions again without time");
+    regmodel_run(4u * 13u * 128u);                  /* the sweep under way ends */
+    k = a->n;
+    regmodel_run(10u * 13u * 128u);
+    CHECK(a->n == k, "%lu conversions without a sweep asked for", (unsigned long)(a->n - k));
+    robot_adc_sweep();
+    regmodel_run(4u * 13u * 128u);
+    CHECK(a->n == k + 3u, "one sweep: %lu conversions, not one of each of the 3 inputs", (unsigned long)(a->n - k));
 }
 
 static void test_adc_count_saturates(void)
@@ -763,7 +999,12 @@ static const struct { const char *name; void (*run)(void); } s_tests[] = {
     {"stepper_forward_left", test_stepper_forward_left},
     {"stepper_reverse_right", test_stepper_reverse_right},
     {"stepper_intervals", test_stepper_intervals},
-    {"stepper_change_at_pulse", test_stepper_change_at_pulse},
+    {"stepper_retime_shorter", test_stepper_retime_shorter},
+    {"stepper_retime_longer", test_stepper_retime_longer},
+    {"stepper_retime_reverse", test_stepper_retime_reverse},
+    {"stepper_retime_due", test_stepper_retime_due},
+    {"stepper_retime_from_standstill", test_stepper_retime_from_standstill},
+    {"stepper_retime_sweep", test_stepper_retime_sweep},
     {"stepper_stop", test_stepper_stop},
     {"stepper_both_channels", test_stepper_both_channels},
     {"stepper_timer_temp", test_stepper_timer_temp},

@@ -124,8 +124,8 @@ static uint64_t edge_before(unsigned pin, uint64_t t)
 static uint64_t dist(uint64_t a, uint64_t b) { return a > b ? a - b : b - a; }
 
 /*
- * The pulses of channel ch in t[0..n): STEP high PULSE_MIN..PULSE_MAX, DIR at dir_level and
- * unchanged from 2 us before to 2 us after each rise (the drivers' setup and hold times).
+ * The pulses of channel ch in t[0..n): STEP high PULSE_MIN..PULSE_MAX, DIR at dir_level (any when
+ * dir_level < 0) and unchanged from 2 us before to 2 us after each rise (the drivers' setup and hold).
  */
 static void check_pulses(unsigned ch, const uint64_t *t, unsigned n, int dir_level)
 {
@@ -134,7 +134,7 @@ static void check_pulses(unsigned ch, const uint64_t *t, unsigned n, int dir_lev
         uint64_t fall = edge_after(PIN_STEP(ch), t[i]);
         CHECK(fall != NONE && fall - t[i] >= PULSE_MIN && fall - t[i] <= PULSE_MAX,
               "channel %u pulse %u: high %ld us", ch, i, fall == NONE ? -1L : to_us(fall - t[i]));
-        CHECK(level_at(PIN_DIR(ch), t[i]) == dir_level, "channel %u pulse %u: DIR %d, want %d",
+        CHECK(dir_level < 0 || level_at(PIN_DIR(ch), t[i]) == dir_level, "channel %u pulse %u: DIR %d, want %d",
               ch, i, level_at(PIN_DIR(ch), t[i]), dir_level);
         CHECK(t[i] - edge_before(PIN_DIR(ch), t[i]) > us(2) && edge_after(PIN_DIR(ch), t[i]) > t[i] + us(2),
               "channel %u pulse %u: DIR changed within 2 us of the STEP rise", ch, i);
@@ -310,57 +310,289 @@ static void case_step_min_clamp(void)
           (long)robot_stepper_position(RIGHT), n);
 }
 
-/* A running channel: the armed pulse keeps its time, the new interval and direction count from it. */
-static void case_step_change_at_boundary(void)
+/* ---- a new command while running (robot_hal.h): the next pulse one new interval after the last
+ * pulse, at least ROBOT_STEP_MIN_TICKS after the command, in the new direction ---------------------- */
+
+#define MIN_US ROBOT_STEP_MIN_TICKS          /* ticks are microseconds */
+#define US72(n) ((uint64_t)(n) * (HCLK / 1000000u))   /* us() before the model is reset: cycles at 72 MHz */
+
+typedef struct {
+    uint64_t t0;                             /* the first command (forwards at `from`) */
+    uint64_t last;                           /* the last rise before the command */
+    uint64_t tc, tc_end;                     /* the command called, returned */
+    unsigned n_before;                       /* rises before the command */
+    unsigned dir_edges;                      /* DIR edges before the command */
+} command_at_t;
+
+/* LEFT forwards at `from` us (72 MHz); `after` cycles after its `pulses`-th rise the command (to, reverse). */
+static command_at_t command_after_pulse(uint32_t from, unsigned pulses, uint64_t after, uint32_t to,
+                                        uint8_t reverse)
 {
     static uint64_t t[MAX_RISES];
-    uint64_t t0, t1, fall;
+    command_at_t k;
     unsigned n;
     reset72();
     robot_stepper_init();
-    t0 = now();
-    robot_stepper_command(LEFT, 1000u, 0u);
-    regmodel_run_us(3400u);                  /* pulses at 1000, 2000, 3000; now between pulses */
-    robot_stepper_command(LEFT, 300u, 0u);
-    regmodel_run_us(1400u);                  /* 4000 (armed before), 4300, 4600 */
-    robot_stepper_command(LEFT, 300u, 1u);   /* at 4800: 4900 still forwards, then backwards */
-    regmodel_run_us(900u);                   /* 4900, 5200, 5500 */
-    t1 = now();
-    n = edges(PIN_STEP(LEFT), 1u, t0, t1, t, MAX_RISES);
-    CHECK(n == 9u, "%u pulses, want 9", n);
-    if (n != 9u) return;
-    check_spacing(LEFT, t, 0u, 4u, 1000u);   /* the pulse armed before the change kept its time */
-    check_spacing(LEFT, t, 3u, 9u, 300u);
-    check_pulses(LEFT, t, 7u, 1);            /* up to 4900: forwards */
-    check_pulses(LEFT, t + 7, 2u, 0);
-    fall = edge_after(PIN_STEP(LEFT), t[6]);
-    CHECK(edges(PIN_DIR(LEFT), 0u, t0, t1, NULL, 0u) == 1u && edge_after(PIN_DIR(LEFT), t[6]) >= fall
-              && edge_after(PIN_DIR(LEFT), t[6]) < t[7],
-          "DIR did not change once, between the end of the 4900 pulse and the next");
-    CHECK(robot_stepper_position(LEFT) == 7 - 2, "position %ld, want 5", (long)robot_stepper_position(LEFT));
+    k.t0 = now();
+    robot_stepper_command(LEFT, from, 0u);
+    regmodel_run_us(pulses * from - 10u);
+    while ((n = edges(PIN_STEP(LEFT), 1u, k.t0, NONE, t, MAX_RISES)) < pulses && now() - k.t0 < us(pulses * from + 20u))
+        regmodel_run_cycles(REGMODEL_ACCESS_CYCLES);
+    k.last = n > 0u ? t[n - 1u] : k.t0;
+    if (now() < k.last + after) regmodel_run_cycles(k.last + after - now());
+    k.dir_edges = edges(PIN_DIR(LEFT), 0u, k.t0, NONE, NULL, 0u) + edges(PIN_DIR(LEFT), 1u, k.t0, NONE, NULL, 0u);
+    k.tc = now();
+    robot_stepper_command(LEFT, to, reverse);
+    k.tc_end = now();
+    k.n_before = edges(PIN_STEP(LEFT), 1u, k.t0, k.tc, t, MAX_RISES);
+    if (k.n_before > 0u) k.last = t[k.n_before - 1u];   /* the next pulse's too, had it come meanwhile */
+    return k;
 }
 
-/* The same during a wait beyond 16 bits: the armed pulse (two compares away) keeps its time. */
-static void case_step_long_change(void)
+/* The contract's next pulse: last + to, or, when that is less than ROBOT_STEP_MIN_TICKS after the
+ * command, ROBOT_STEP_MIN_TICKS after the command read the counter (in tc..tc_end, the tick read up to
+ * one old); plus the ISR's latency. */
+static int next_pulse_ok(const command_at_t *k, uint64_t rise, uint32_t to)
+{
+    uint64_t at = k->last + us(to);
+    if (at >= k->tc_end + us(MIN_US) + SPACING_JITTER) return dist(rise, at) <= SPACING_JITTER;
+    return rise + SPACING_JITTER >= at && rise + us(1) >= k->tc + us(MIN_US)
+           && rise <= k->tc_end + us(MIN_US) + FIRST_LATENCY;
+}
+
+/* A command (from, after us, to, reverse) while running: the next pulse as the contract has it, the
+ * ones after it `to` apart, all in the new direction (DIR changed once, at the command). */
+static void check_retime(uint32_t from, uint32_t after_us, uint32_t to, uint8_t reverse, int line)
 {
     static uint64_t t[MAX_RISES];
-    uint64_t t0;
+    command_at_t k = command_after_pulse(from, 3u, US72(after_us), to, reverse);
+    uint64_t t1, dir_at;
+    unsigned n, nb, dir_edges;
+    if (to < MIN_US) to = MIN_US;
+    regmodel_run_us(MIN_US + 4u * to + 50u);           /* the next pulse and 3 more at least, 4 more at most */
+    t1 = now();
+    n = edges(PIN_STEP(LEFT), 1u, k.t0, t1, t, MAX_RISES);
+    nb = k.n_before;
+    check(n >= nb + 4u && n <= nb + 5u, line, "from %u, %u us after a pulse, to %u: %u pulses after the command",
+          (unsigned)from, (unsigned)after_us, (unsigned)to, n - nb);
+    if (n < nb + 4u) return;
+    check(next_pulse_ok(&k, t[nb], to), line,
+          "from %u, %u us after a pulse, to %u: the next pulse %ld us after the last, the command %ld..%ld us after it",
+          (unsigned)from, (unsigned)after_us, (unsigned)to, to_us(t[nb] - k.last), to_us(k.tc - k.last),
+          to_us(k.tc_end - k.last));
+    check_spacing(LEFT, t, 0u, nb, from);
+    check_spacing(LEFT, t, nb, n, to);
+    check_pulses(LEFT, t, nb, 1);
+    check_pulses(LEFT, t + nb, n - nb, reverse ? 0 : 1);
+    dir_edges = edges(PIN_DIR(LEFT), 0u, k.t0, t1, NULL, 0u) + edges(PIN_DIR(LEFT), 1u, k.t0, t1, NULL, 0u);
+    check(dir_edges == k.dir_edges + (reverse ? 1u : 0u), line, "DIR changed %u times at the command",
+          dir_edges - k.dir_edges);
+    if (reverse) {
+        dir_at = edge_after(PIN_DIR(LEFT), k.tc);
+        check(dir_at >= k.tc && dir_at <= k.tc_end, line, "DIR not changed by the command");
+        check(t[nb] - dir_at + (k.tc_end - k.tc) >= us(MIN_US), line, "DIR set up %ld us before the pulse",
+              to_us(t[nb] - dir_at));
+    }
+    check(robot_stepper_position(LEFT) == (int32_t)nb + (reverse ? -1 : 1) * (int32_t)(n - nb), line,
+          "position %ld, want %ld", (long)robot_stepper_position(LEFT),
+          (long)((int32_t)nb + (reverse ? -1 : 1) * (int32_t)(n - nb)));
+}
+
+/* A shorter interval: the armed pulse re-timed to last + new, not earlier than MIN after the command
+ * (within one compare, in the first 2^15 step of a long wait, in a later one, to a long interval),
+ * and a second command timed from the pulses of the first (not from the re-timed interval). */
+static void case_step_retime_shorter(void)
+{
+    static uint64_t t[MAX_RISES];
+    command_at_t k;
+    uint64_t last, tc;
     unsigned n;
+    check_retime(20000u, 3000u, 6000u, 0u, __LINE__);      /* 14 ms earlier than armed */
+    check_retime(20000u, 5950u, 6000u, 0u, __LINE__);      /* last + 6000 is 50 us after the command: MIN */
+    check_retime(20000u, 12000u, 6000u, 0u, __LINE__);     /* last + 6000 has passed: MIN after the command */
+    check_retime(20000u, 3000u, 10u, 0u, __LINE__);        /* raised to MIN, MIN after the command */
+    check_retime(100000u, 20000u, 70000u, 0u, __LINE__);   /* in the first step of a long wait */
+    check_retime(100000u, 60000u, 65000u, 0u, __LINE__);   /* in a later one */
+    check_retime(300000u, 1000u, 131072u, 0u, __LINE__);   /* to a long interval, re-armed in steps */
+
+    k = command_after_pulse(20000u, 2u, US72(12000u), 6000u, 0u);   /* its pulse MIN after it, then 6000 apart */
+    regmodel_run_us(MIN_US + 6000u + 1000u);
+    n = edges(PIN_STEP(LEFT), 1u, k.t0, now(), t, MAX_RISES);
+    CHECK(n == k.n_before + 2u, "%u pulses after the first command, want 2", n - k.n_before);
+    if (n != k.n_before + 2u) return;
+    last = t[n - 1u];
+    tc = now();
+    robot_stepper_command(LEFT, 3000u, 0u);                 /* 1000 us after a pulse: the next one 2000 later */
+    regmodel_run_us(2u * 3000u);
+    n = edges(PIN_STEP(LEFT), 1u, tc, now(), t, MAX_RISES);
+    CHECK(n == 2u, "%u pulses after the second command, want 2", n);
+    if (n == 0u) return;
+    CHECK(dist(t[0], last + us(3000u)) <= SPACING_JITTER, "the second command: the next pulse %ld us after the last, "
+          "want 3000", to_us(t[0] - last));
+    check_spacing(LEFT, t, 0u, n, 3000u);
+}
+
+/* A longer interval delays the armed pulse to last + new. */
+static void case_step_retime_longer(void)
+{
+    check_retime(5000u, 2000u, 9000u, 0u, __LINE__);
+    check_retime(5000u, 4950u, 5020u, 0u, __LINE__);       /* last + 5020: 70 us after the command, MIN */
+    check_retime(5000u, 1000u, 200000u, 0u, __LINE__);     /* beyond 16 bits */
+    check_retime(70000u, 50000u, 300000u, 0u, __LINE__);   /* from a long wait */
+}
+
+/* A direction change takes effect on the very next pulse (DIR set at the command, the pulse at least
+ * MIN away), at the old interval, a shorter or a longer one, and from a long wait. */
+static void case_step_retime_reverse(void)
+{
+    check_retime(5000u, 2000u, 5000u, 1u, __LINE__);
+    check_retime(5000u, 4950u, 3000u, 1u, __LINE__);       /* MIN after the command */
+    check_retime(5000u, 1000u, 8000u, 1u, __LINE__);
+    check_retime(100000u, 40000u, 4000u, 1u, __LINE__);
+}
+
+/* A compare already due (its flag set, the interrupts masked) is not disturbed: its pulse comes at the
+ * unmasking, in the old direction, the next one a new interval after it, in the new direction. */
+static void case_step_retime_due(void)
+{
+    static const uint8_t reverse[] = {0u, 1u};
+    static uint64_t t[MAX_RISES];
+    unsigned i;
+    for (i = 0u; i < sizeof reverse; i++) {
+        command_at_t k = command_after_pulse(5000u, 3u, US72(10u), 5000u, 0u);   /* a no-change command */
+        uint64_t tu, t1;
+        uint32_t ccr;
+        unsigned n, nb;
+        regmodel.primask = 1u;                   /* the interrupts masked past the compare */
+        regmodel_run_us(5000u + 200u - (uint32_t)to_us(now() - k.last));
+        regmodel_sync();
+        ccr = regmodel.tim2.ccr[LEFT];
+        CHECK(regmodel.tim2.sr & (1u << 1), "test premise: the compare not due");
+        k.tc = now();
+        robot_stepper_command(LEFT, 2000u, reverse[i]);
+        regmodel_sync();
+        CHECK(regmodel.tim2.ccr[LEFT] == ccr, "reverse %u: the due compare moved by %d", reverse[i],
+              (int)(int16_t)(uint16_t)(regmodel.tim2.ccr[LEFT] - ccr));
+        CHECK(edges(PIN_DIR(LEFT), 0u, k.tc, NONE, NULL, 0u) == 0u, "reverse %u: DIR changed before the due pulse",
+              reverse[i]);
+        tu = now();
+        regmodel.primask = 0u;
+        regmodel_run_us(4u * 2000u + 50u);
+        t1 = now();
+        n = edges(PIN_STEP(LEFT), 1u, k.t0, t1, t, MAX_RISES);
+        nb = edges(PIN_STEP(LEFT), 1u, k.t0, tu, NULL, 0u);
+        CHECK(n == nb + 5u, "reverse %u: %u pulses after the unmasking, want 5", reverse[i], n - nb);
+        if (n != nb + 5u) continue;
+        CHECK(t[nb] - tu <= FIRST_LATENCY, "reverse %u: the due pulse %ld us after the unmasking", reverse[i],
+              to_us(t[nb] - tu));
+        CHECK(dist(t[nb + 1u], k.last + us(5000u + 2000u)) <= SPACING_JITTER,
+              "reverse %u: the pulse after it %ld us after the due compare, want the new 2000", reverse[i],
+              to_us(t[nb + 1u] - (k.last + us(5000u))));
+        check_spacing(LEFT, t, nb + 1u, n, 2000u);
+        check_pulses(LEFT, t, nb + 1u, 1);
+        check_pulses(LEFT, t + nb + 1u, n - nb - 1u, reverse[i] ? 0 : 1);
+        CHECK(robot_stepper_position(LEFT) == (int32_t)(nb + 1u) + (reverse[i] ? -4 : 4), "reverse %u: position %ld",
+              reverse[i], (long)robot_stepper_position(LEFT));
+    }
+}
+
+/* From a standstill with a long first interval (0.5 s), a short command pulses MIN after it, and a
+ * ramp of commands every 5 ms follows each at once (before, the first 0.5 s of commands were lost). */
+static void case_step_retime_from_standstill(void)
+{
+    static const uint32_t ramp[] = {2500u, 1200u, 700u, 400u, 250u, 150u};
+    static uint64_t t[MAX_RISES];
+    uint64_t tc, tc_end, t0;
+    unsigned i, n, m;
     reset72();
     robot_stepper_init();
+    robot_stepper_command(LEFT, 500000u, 0u);
+    regmodel_run_us(10000u);
+    tc = now();
+    robot_stepper_command(LEFT, 400u, 0u);
+    tc_end = now();
+    regmodel_run_us(MIN_US + 5u * 400u + 50u);
+    n = edges(PIN_STEP(LEFT), 1u, 0u, now(), t, MAX_RISES);
+    CHECK(n == 6u, "%u pulses in MIN + 5 intervals of the command, want 6", n);
+    CHECK(n > 0u && t[0] + us(1) >= tc + us(MIN_US) && t[0] <= tc_end + us(MIN_US) + FIRST_LATENCY,
+          "the first pulse %ld us after the command, want MIN", n ? to_us(t[0] - tc) : -1L);
+    check_spacing(LEFT, t, 0u, n, 400u);
+    check_pulses(LEFT, t, n, 1);
+
+    reset72();
+    robot_stepper_init();
+    robot_stepper_command(LEFT, 500000u, 0u);
+    regmodel_run_us(5000u);
     t0 = now();
-    robot_stepper_command(LEFT, 100000u, 0u);
-    regmodel_run_us(150000u);                /* pulse at 100 ms; the next one armed for 200 ms */
-    robot_stepper_command(LEFT, 2000u, 1u);
-    regmodel_run_us(55000u);                 /* 200 ms forwards, then 202, 204 ... backwards */
+    for (i = 0u; i < sizeof ramp / sizeof ramp[0]; i++) {
+        uint64_t ti = now();
+        robot_stepper_command(LEFT, ramp[i], 0u);
+        regmodel_run_us(5000u - (uint32_t)to_us(now() - ti));
+        n = edges(PIN_STEP(LEFT), 1u, ti, now(), t, MAX_RISES);
+        CHECK(n + 1u >= 5000u / ramp[i], "ramp %u: %u pulses in 5 ms at %u us", i, n, (unsigned)ramp[i]);
+        for (m = 1u; m < n; m++)
+            CHECK(t[m] - t[m - 1u] + SPACING_JITTER >= us(ramp[i]), "ramp %u: pulses %ld us apart, below %u", i,
+                  to_us(t[m] - t[m - 1u]), (unsigned)ramp[i]);
+    }
     n = edges(PIN_STEP(LEFT), 1u, t0, now(), t, MAX_RISES);
-    CHECK(n == 2u + 2u, "%u pulses, want 4", n);
-    if (n != 4u) return;
-    check_spacing(LEFT, t, 0u, 2u, 100000u);
-    check_spacing(LEFT, t, 1u, 4u, 2000u);
-    check_pulses(LEFT, t, 2u, 1);
-    check_pulses(LEFT, t + 2, 2u, 0);
-    CHECK(robot_stepper_position(LEFT) == 0, "position %ld, want 2 - 2", (long)robot_stepper_position(LEFT));
+    CHECK(n > 0u && t[0] <= t0 + us(MIN_US) + FIRST_LATENCY, "the first pulse %ld us after the ramp's first command",
+          n ? to_us(t[0] - t0) : -1L);
+    check_pulses(LEFT, t, n, 1);
+}
+
+/* Every pulse counted as DIR showed at its rise (left: DIR high forwards). */
+static int32_t position_by_dir(const uint64_t *t, unsigned n)
+{
+    int32_t position = 0;
+    unsigned i;
+    for (i = 0u; i < n; i++) position += level_at(PIN_DIR(LEFT), t[i]) ? 1 : -1;
+    return position;
+}
+
+/* One command of the sweep, `after` cycles after a pulse: 1 re-timed, 2 due (as the contract has it), 0 neither. */
+static int sweep_one(uint64_t after)
+{
+    static uint64_t t[MAX_RISES];
+    command_at_t k = command_after_pulse(5000u, 3u, after, 3000u, 1u);
+    unsigned n, nb = k.n_before;
+    int retimed, due;
+    regmodel_run_us(3u * 3000u + 200u);
+    n = edges(PIN_STEP(LEFT), 1u, k.t0, now(), t, MAX_RISES);
+    if (n < nb + 3u) {
+        CHECK(0, "%lu cycles after a pulse: %u pulses after the command", (unsigned long)after, n - nb);
+        return 0;
+    }
+    retimed = next_pulse_ok(&k, t[nb], 3000u) && dist(t[nb + 1u] - t[nb], us(3000u)) <= SPACING_JITTER
+              && level_at(PIN_DIR(LEFT), t[nb]) == 0;
+    due = t[nb] <= k.tc_end + FIRST_LATENCY && dist(t[nb + 1u], k.last + us(5000u + 3000u)) <= SPACING_JITTER
+          && level_at(PIN_DIR(LEFT), t[nb]) == 1;
+    check_pulses(LEFT, t, n, -1);
+    CHECK(robot_stepper_position(LEFT) == position_by_dir(t, n), "%lu cycles after a pulse: position %ld, the pulses "
+          "by DIR %ld", (unsigned long)after, (long)robot_stepper_position(LEFT), (long)position_by_dir(t, n));
+    if ((retimed || due) && dist(t[nb + 2u] - t[nb + 1u], us(3000u)) <= SPACING_JITTER
+        && level_at(PIN_DIR(LEFT), t[nb + 1u]) == 0)
+        return retimed ? 1 : 2;
+    CHECK(0, "%lu cycles after a pulse (the command %lu..%lu): pulses %lu, %lu, %lu cycles after the last, the first "
+          "with DIR %d", (unsigned long)after, (unsigned long)(k.tc - k.last), (unsigned long)(k.tc_end - k.last),
+          (unsigned long)(t[nb] - k.last), (unsigned long)(t[nb + 1u] - k.last), (unsigned long)(t[nb + 2u] - k.last),
+          level_at(PIN_DIR(LEFT), t[nb]));
+    return 0;
+}
+
+/* The command (3000 us, reversing, from 5000 us forwards) every 97 us after a pulse and at every cycle
+ * of the 11 us around the armed compare: the next pulse as the contract has it (re-timed, reversed),
+ * or, the compare due as the command masked the interrupts, at the unmasking in the old direction and
+ * the one after it a new interval after the due compare; never a mix (a stale compare flag: the
+ * re-timed compare with the old one's interrupt). */
+static void case_step_retime_sweep(void)
+{
+    uint64_t after;
+    unsigned outcome[3] = {0u, 0u, 0u};
+    for (after = US72(100u); after < US72(5300u) && outcome[0] < 8u; after += US72(97u)) outcome[sweep_one(after)]++;
+    for (after = US72(4990u); after < US72(5001u) && outcome[0] < 8u; after++) outcome[sweep_one(after)]++;
+    CHECK(outcome[0] == 0u, "%u commands off the contract (the sweep stops at 8)", outcome[0]);
+    CHECK(outcome[1] > 0u && outcome[2] > 0u, "test premise: %u commands re-timed, %u on a due compare", outcome[1],
+          outcome[2]);
 }
 
 /* Stop at once (the armed pulse dropped), then a restart one interval after its command. */
@@ -931,7 +1163,8 @@ typedef struct {
 #define CASE(n) {#n, case_##n}
 static const test_case_t cases[] = {
     CASE(step_init), CASE(step_en_polarity), CASE(step_forward), CASE(step_reverse),
-    CASE(step_long_intervals), CASE(step_min_clamp), CASE(step_change_at_boundary), CASE(step_long_change),
+    CASE(step_long_intervals), CASE(step_min_clamp), CASE(step_retime_shorter), CASE(step_retime_longer),
+    CASE(step_retime_reverse), CASE(step_retime_due), CASE(step_retime_from_standstill), CASE(step_retime_sweep),
     CASE(step_stop),
     CASE(step_hsi_clock), CASE(step_under_load),
     CASE(i2c_setup), CASE(i2c_setup_hsi), CASE(i2c_who_am_i), CASE(i2c_read_1), CASE(i2c_read_2),

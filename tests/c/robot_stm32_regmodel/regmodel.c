@@ -948,6 +948,12 @@ void regmodel_run_us(uint32_t us)
     advance(regmodel_us_to_cycles(us));
 }
 
+void regmodel_run_cycles(uint64_t cycles)
+{
+    regmodel_sync();
+    advance(cycles);
+}
+
 void regmodel_reset(uint32_t hclk, uint32_t cfgr, uint32_t csr)
 {
     unsigned i;

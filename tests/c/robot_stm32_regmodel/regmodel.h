@@ -113,6 +113,8 @@ extern regmodel_t regmodel;
 void regmodel_reset(uint32_t hclk, uint32_t cfgr, uint32_t csr);
 /* The main loop idles for us microseconds (interrupts run). */
 void regmodel_run_us(uint32_t us);
+/* The same for a number of CPU cycles (a command placed to the cycle). */
+void regmodel_run_cycles(uint64_t cycles);
 /* Pending writes and read effects of the board's last access applied (every model call does it). */
 void regmodel_sync(void);
 uint64_t regmodel_us_to_cycles(uint64_t us);

@@ -221,8 +221,8 @@ static void stepper_retime(uint8_t ch, stepper_channel_t *s, uint32_t interval_t
     const uint8_t due = ch == 0u ? BIT(OCF1A) : BIT(OCF1B);
     uint16_t now, compare, first;
     uint32_t remaining, current, since, left, waits;
+    now = TCNT1;                                    /* before the flag: a match after it is seen */
     if (TIFR1 & due) return;
-    now = TCNT1;
     compare = ch == 0u ? OCR1A : OCR1B;
     remaining = (uint32_t)(uint16_t)(compare - now) + s->waits_left * STEP_HALF_WRAP;
     current = (uint32_t)s->first + s->waits * STEP_HALF_WRAP;
@@ -257,7 +257,7 @@ void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
         s->next_waits = waits;
         s->next_reverse = reverse;
         s->pending = 1u;
-        if (reverse != s->reverse) {                /* STEP is low here and the next pulse >= 100 us away */
+        if (reverse != s->reverse) {                /* STEP is low here: a due pulse still gets the ISR's entry, ~3 us */
             s->reverse = reverse;
             stepper_write_dir(ch, reverse);
         }

@@ -204,6 +204,7 @@ static uint32_t apb1_hz(void)
 typedef struct {
     volatile int32_t position;     /* microsteps pulsed, + forwards (the ISR writes it) */
     uint32_t next_interval;        /* ticks from the next pulse to the one after (the command) */
+    uint32_t interval;             /* ticks from the last pulse (or the start) to the next one */
     uint32_t remaining;            /* ticks still to wait after the armed compare */
     uint8_t next_reverse;          /* the direction from the next pulse on (the command) */
     uint8_t reverse;               /* the direction DIR shows now, robot terms */
@@ -233,9 +234,9 @@ static void stepper_arm(uint8_t ch, uint32_t from, uint32_t delay)
 /*
  * A compare of a channel is either one step of a long wait or a pulse.  A pulse raises STEP (the
  * step), counts it, keeps STEP high for PULSE_TICKS, lowers it, then takes the last command: its
- * direction goes to DIR now (a whole interval before the next rise) and its interval times the next
- * pulse from this one's compare, so the pulse train does not drift with the ISR's latency.  Both
- * channels due together share one pulse.
+ * direction goes to DIR now (a whole interval before the next rise; robot_stepper_command has
+ * usually set it already) and its interval times the next pulse from this one's compare, so the
+ * pulse train does not drift with the ISR's latency.  Both channels due together share one pulse.
  */
 void TIM2_IRQHandler(void)
 {
@@ -267,6 +268,7 @@ void TIM2_IRQHandler(void)
             s->reverse = s->next_reverse;
             stepper_set_dir(ch, s->reverse);
         }
+        s->interval = s->next_interval;
         stepper_arm(ch, TIM2_CCR(ch), s->next_interval);
     }
 }
@@ -291,6 +293,7 @@ void robot_stepper_init(void)
     for (ch = 0u; ch < ROBOT_STEPPERS; ch++) {
         s_step[ch].position = 0;
         s_step[ch].next_interval = 0u;
+        s_step[ch].interval = 0u;
         s_step[ch].remaining = 0u;
         s_step[ch].next_reverse = 0u;
         s_step[ch].reverse = 0u;
@@ -315,8 +318,33 @@ void robot_stepper_enable(uint8_t on)
 }
 
 /*
- * Stop (interval 0): at once, the armed pulse dropped.  A running channel: the next pulse comes as
- * armed, the new interval and direction count from it (taken by the ISR at that pulse).  A stopped
+ * A running channel's armed pulse re-timed to its last pulse + the new interval, at least
+ * ROBOT_STEP_MIN_TICKS from now: a new rate counts from the last step, not after the old interval
+ * has run out (which, from a standstill's long first interval, would ignore the commands of many
+ * periods).  Interrupts masked.  0 when the compare is already due (its flag set: the ISR runs at
+ * the unmasking): that one is left to come as armed.  The counter is read before the flag, so a
+ * compare not yet due then lies ahead of the value read; one that falls due while the new one is
+ * armed (at least ROBOT_STEP_MIN_TICKS ahead) has its flag cleared: the re-timed pulse replaces it.
+ */
+static int stepper_retime(uint8_t ch, uint32_t interval)
+{
+    stepper_t *s = &s_step[ch];
+    uint32_t cnt = TIM2_CNT, ahead, since, left;
+    if (TIM2_SR & TIM_SR_CCIF(ch)) return 0;
+    ahead = ((TIM2_CCR(ch) - cnt) & 0xFFFFu) + s->remaining;      /* ticks from now to the armed pulse */
+    since = s->interval > ahead ? s->interval - ahead : 0u;        /* ticks since the last pulse */
+    left = interval > since && interval - since > ROBOT_STEP_MIN_TICKS ? interval - since : ROBOT_STEP_MIN_TICKS;
+    s->interval = since + left;
+    stepper_arm(ch, cnt, left);
+    TIM2_SR = ~TIM_SR_CCIF(ch);                     /* the old compare, had it come meanwhile */
+    return 1;
+}
+
+/*
+ * Stop (interval 0): at once, the armed pulse dropped.  A running channel: the next pulse re-timed
+ * to one new interval after the last (stepper_retime) and DIR set now (STEP is low and that pulse at
+ * least ROBOT_STEP_MIN_TICKS away), the pulses after it at the new interval; a compare already due
+ * is left to come as armed, in the old direction (DIR then changes after it, in the ISR).  A stopped
  * channel: DIR set now, the first pulse one interval from now.
  */
 void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
@@ -335,11 +363,16 @@ void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
     } else if (s->running) {
         s->next_interval = interval_ticks;
         s->next_reverse = rev;
+        if (stepper_retime(ch, interval_ticks) && rev != s->reverse) {
+            s->reverse = rev;
+            stepper_set_dir(ch, rev);
+        }
     } else {
         s->next_interval = interval_ticks;
         s->next_reverse = rev;
         s->reverse = rev;
         stepper_set_dir(ch, rev);
+        s->interval = interval_ticks;
         stepper_arm(ch, TIM2_CNT, interval_ticks);
         TIM2_SR = ~TIM_SR_CCIF(ch);                 /* a flag left from before */
         TIM2_DIER |= TIM_DIER_CCIE(ch);
@@ -681,6 +714,11 @@ void robot_adc_start(uint8_t channel_mask)
     ADC1_CR1 = ADC_CR1_EOCIE;
     NVIC_ISER0 = ADC_IRQ_BIT;
     ADC1_CR2 |= ADC_CR2_SWSTART;
+}
+
+/* The conversions run round robin all the time here (the M3 has the cycles): a sweep is already under way. */
+void robot_adc_sweep(void)
+{
 }
 
 uint8_t robot_adc_latest(uint8_t ch, uint16_t *counts)
