@@ -47,7 +47,8 @@ demo: setup
 	$(IT3GEN) verify $(DEMO_CONFIG) --duration $(DEMO_T) --out $(OUT)/demo/verify --force
 	$(IT3GEN) hil $(DEMO_CONFIG) --target $(DEMO_TARGET) --duration $(DEMO_T) --out $(OUT)/demo/hil --force
 	$(IT3GEN) bench $(DEMO_CONFIG) --target stm32f1 --out $(OUT)/demo/bench --force --quiet
-	@echo "demo: reports and plots in $(OUT)/demo/{simulate,verify,hil,bench}/"
+	$(IT3GEN) robot-sim examples/patrol_robot.toml --duration $(DEMO_T) --out $(OUT)/demo/robot-sim --force
+	@echo "demo: reports and plots in $(OUT)/demo/{simulate,verify,hil,bench,robot-sim}/"
 
 test: setup
 	$(PY) -m pytest -q

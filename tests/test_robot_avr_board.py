@@ -65,7 +65,8 @@ MUTATIONS = [
      "stepper_retime_longer"),
     ("re-timing removed, from a standstill", "    if (TIFR1 & due) return;", "    if ((TIFR1 & due) || 1) return;",
      "stepper_retime_from_standstill"),
-    ("due compare re-timed", "    if (TIFR1 & due) return;", "    if (TIFR1 & due & 0u) return;", "stepper_retime_due"),
+    ("a match while re-timing not undone",
+     "        if (ch == 0u) OCR1A = compare; else OCR1B = compare;\n        return;", "", "stepper_retime_sweep"),
     ("no minimum from now",
      "left = interval_ticks > since + ROBOT_STEP_MIN_TICKS ? interval_ticks - since : ROBOT_STEP_MIN_TICKS;",
      "left = interval_ticks > since + 32u ? interval_ticks - since : 32u;", "stepper_retime_shorter"),
@@ -159,12 +160,7 @@ def test_the_list_is_the_programs(board_test):
 
 
 # Known defects of the board file, each test failing on it until the board is fixed (strict: then the mark must go).
-KNOWN_DEFECTS = {     # test name -> the board's known defect it shows (xfail, strict: a fix makes it fail)
-    "stepper_retime_sweep": "stepper_retime: a compare matching between its TCNT1 read and its OCR1x write leaves "
-                            "OCF1x set, so the interrupt pulses at once on the re-timed state; clearing the flag "
-                            "(TIFR1 = due after OCR1x) made the virtual robot lose steps at 300 microsteps/s, not "
-                            "understood yet",
-}
+KNOWN_DEFECTS: dict[str, str] = {}   # test name -> the board's known defect it shows (xfail, strict: a fix fails it)
 
 
 @pytest.mark.parametrize("name", [pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_DEFECTS[t], strict=True))

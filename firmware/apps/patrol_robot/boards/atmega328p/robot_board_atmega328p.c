@@ -219,8 +219,8 @@ static void stepper_split(uint32_t interval_ticks, uint16_t *first, uint32_t *wa
 static void stepper_retime(uint8_t ch, stepper_channel_t *s, uint32_t interval_ticks)
 {
     const uint8_t due = ch == 0u ? BIT(OCF1A) : BIT(OCF1B);
-    uint16_t now, compare, first;
-    uint32_t remaining, current, since, left, waits;
+    uint16_t now, compare, first, timed_first;
+    uint32_t remaining, current, since, left, waits, timed_waits;
     now = TCNT1;                                    /* before the flag: a match after it is seen */
     if (TIFR1 & due) return;
     compare = ch == 0u ? OCR1A : OCR1B;
@@ -229,9 +229,18 @@ static void stepper_retime(uint8_t ch, stepper_channel_t *s, uint32_t interval_t
     since = current > remaining ? current - remaining : 0u;
     left = interval_ticks > since + ROBOT_STEP_MIN_TICKS ? interval_ticks - since : ROBOT_STEP_MIN_TICKS;
     stepper_split(left, &first, &waits);
-    stepper_split(since + left, &s->first, &s->waits);     /* the interval now being timed */
-    s->waits_left = waits;
+    stepper_split(since + left, &timed_first, &timed_waits);
+    /* The old compare may have matched while this was worked out (a few hundred cycles): then its
+     * pulse is due and stays as it is.  now + first is still at least ROBOT_STEP_MIN_TICKS less that
+     * time ahead, so the new compare cannot be missed. */
     if (ch == 0u) OCR1A = (uint16_t)(now + first); else OCR1B = (uint16_t)(now + first);
+    if (TIFR1 & due) {                              /* matched before the write: the due path after all */
+        if (ch == 0u) OCR1A = compare; else OCR1B = compare;
+        return;
+    }
+    s->first = timed_first;                         /* the interval now being timed */
+    s->waits = timed_waits;
+    s->waits_left = waits;
 }
 
 void robot_stepper_command(uint8_t ch, uint32_t interval_ticks, uint8_t reverse)
