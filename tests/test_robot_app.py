@@ -81,6 +81,8 @@ def _detection_bound(config, kind: str, at: float) -> float:
     periods = robot.fault_periods + robot.rangefinder.median // 2 + 1 + 2
     if kind == "obstacle":
         periods *= 2                                # its rangefinder is read in the odd periods only
+    if kind == "imu":
+        periods *= 4 if robot.measurement != "fused" else 1    # its burst every 4th period
     return {"steps": JAM_S, "watchdog": 0.030 + BOOT_S}.get(kind, periods * robot.ts)
 
 

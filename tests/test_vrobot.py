@@ -35,7 +35,8 @@ STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshado
 CALIBRATION = [(2.75, 0.15), (2.5, 0.2), (2.0, 0.3), (1.55, 0.4), (1.25, 0.5), (1.05, 0.6), (0.8, 0.8),
                (0.65, 1.0), (0.55, 1.2), (0.45, 1.5)]      # (volts, metres) of a GP2Y0A02
 SUPPLY_V = 5.0
-ADC_FULL = 1023                 # simavr 1.6's ADC scale: counts = mV * 1023 / AVCC mV
+ADC_FULL = 1024                 # the datasheet's ADC scale, counts = Vin * 1024 / AREF (the virtual robot
+                                # pre-scales what simavr 1.6 converts with 1023)
 GENTLE_HZ, GENTLE_STEPS = 1000, 1000    # the probe's default stepping (0.2 s .. 1.2 s)
 FAST_HZ, FAST_STEPS = 10000, 3000
 
@@ -335,7 +336,7 @@ def test_the_range_fault_disconnects_it_and_the_obstacle_fault_shows_an_object(g
     assert np.all(after[:, 10] == 0)
     assert np.all(np.abs(before[:, 11] - counts(0.4)) < adc_tolerance(r))          # nothing in view
     near_end = min(m for _, m in CALIBRATION)
-    obstacle = counts(volts_at(max(0.10, near_end)))
+    obstacle = counts(volts_at(max(0.10, near_end + 0.02)))   # VROBOT_SHARP_OBSTACLE_INSIDE_M inside the curve
     assert np.all(np.abs(after[:, 11] - obstacle) < adc_tolerance(r))
 
 

@@ -34,6 +34,7 @@
 #define BIAS_SAMPLES 32u          /* IMU readings averaged at rest for the accelerometer's bias */
 #define ORIGIN_SHIFT 7u           /* 2^7 rangefinder sweeps averaged at rest for odometry's origin */
 #define ADC_WAIT_MS 20u           /* the self-test's bound on the first conversions */
+#define IMU_EVERY (ROBOT_MEASUREMENT == MEASURE_FUSED ? 1u : 4u)   /* periods between IMU bursts */
 #define GAP_SHIFT 5u              /* the lost-steps check low-passes odometry - rangefinder over 2^5 periods */
 
 /* ---- configuration from robot_config.h -------------------------------------------- */
@@ -193,17 +194,21 @@ static void self_test(void)
 
 /* ---- one period ------------------------------------------------------------------------ */
 
-/* The sensors of period k.  The obstacle rangefinder is read in the odd periods only: the even ones
- * carry the telemetry (ROBOT_TELEMETRY_EVERY is even), and the two together would crowd the AVR's
- * period; its check then counts pairs of periods. */
+/* The sensors of period k.  Besides the position rangefinder, read every period, the loads take turns
+ * so that no period carries two of them (together they would crowd the AVR's 2.5 ms): the obstacle
+ * rangefinder in the odd periods, the IMU in periods 2 mod 4 (every period when y is fused with
+ * it), the telemetry in periods 0 mod ROBOT_TELEMETRY_EVERY (even).  Each check counts its own
+ * periods. */
 static void read_sensors(uint32_t k)
 {
     uint16_t counts;
-    int8_t imu = robot_i2c_poll();                  /* the burst started last period */
-    if (imu == ROBOT_I2C_BUSY) robot_i2c_abort();
-    if (imu == ROBOT_I2C_OK) mpu6050_decode(g_imu_raw, &g_imu);
-    safety_check(&g_safety, SAFETY_IMU, imu != ROBOT_I2C_OK);
-    if (mpu6050_start_burst(g_imu_raw) != ROBOT_I2C_OK) robot_i2c_abort();
+    if (k % IMU_EVERY == IMU_EVERY / 2u) {
+        int8_t imu = robot_i2c_poll();              /* the burst started IMU_EVERY periods ago */
+        if (imu == ROBOT_I2C_BUSY) robot_i2c_abort();
+        if (imu == ROBOT_I2C_OK) mpu6050_decode(g_imu_raw, &g_imu);
+        safety_check(&g_safety, SAFETY_IMU, imu != ROBOT_I2C_OK);
+        if (mpu6050_start_burst(g_imu_raw) != ROBOT_I2C_OK) robot_i2c_abort();
+    }
 
     if (robot_adc_latest(ROBOT_ADC_RANGE_CH, &counts)) {    /* the sweep started last period */
         safety_check(&g_safety, SAFETY_RANGE, sharp_update(&g_range, &k_range, counts));
