@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -95,6 +96,8 @@ def test_build_app_fits_both_boards(config, target, tmp_path, avr_image):
     assert image["flash_bytes"] <= spec.flash_bytes
     assert image["ram_bytes"] + image["stack_reserve"] <= spec.ram_bytes
     assert image["reference"]["kind"] == "spline"
+    command = pipeline.flash_command(Path(image["elf"]).parent.parent)      # it3gen flash of that image
+    assert Path(command[-1].split(":")[2] if target == "atmega328p" else command[-2]).is_file(), command
 
 
 @pytest.mark.slow
