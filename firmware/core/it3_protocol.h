@@ -35,7 +35,8 @@ extern "C" {
 
 enum { IT3P_MEAS = 0x01, IT3P_START = 0x02, IT3P_STOP = 0x03, IT3P_RESET = 0x04, IT3P_PARAM_READ = 0x05,
        IT3P_PARAM_WRITE = 0x06, IT3P_PARAM_COMMIT = 0x07, IT3P_INFO = 0x08, IT3P_ACK = 0x80, IT3P_CTRL = 0x81,
-       IT3P_PARAM_DATA = 0x85, IT3P_INFO_REPLY = 0x88, IT3P_LOG = 0x89 };
+       IT3P_PARAM_DATA = 0x85, IT3P_INFO_REPLY = 0x88, IT3P_LOG = 0x89,
+       IT3P_TELEM = 0x8A /* the robot application's telemetry (firmware/apps/patrol_robot/telemetry.h) */ };
 
 /* --- payload constants (additions; mirrored in hil/protocol.py) --------- */
 

@@ -34,7 +34,7 @@ uint8_t telemetry_send(uint16_t seq, const robot_status_t *s, const robot_extra_
     uint8_t *p = &frame[IT3P_HEADER_BYTES];
     if (robot_uart_free() < ENCODED_MAX) return 0u;
     frame[0] = IT3P_VERSION;
-    frame[1] = TELEM_TYPE;
+    frame[1] = IT3P_TELEM;
     it3p_put_u16(&frame[2], seq);
     it3p_put_u32(&p[0], s->period);
     put_i32(&p[4], s->r_um);

@@ -37,7 +37,6 @@ typedef struct {
     uint16_t dropped;         /* telemetry frames dropped for want of room in the UART queue */
 } robot_extra_t;
 
-#define TELEM_TYPE 0x8Au                  /* IT3P frame type of a telemetry frame */
 #define TELEM_PAYLOAD_BYTES 42u
 
 /* Queue one TELEM frame (the project's framing: COBS, CRC-16) on the UART; 0 when it does not fit
