@@ -88,4 +88,20 @@ uint16_t robot_uart_free(void);
  * a byte beyond robot_uart_free() is dropped. */
 void robot_uart_put(uint8_t byte);
 
+/* ---- SPI master: the NRF24L01 radio (CSN, CE, IRQ) -------------------------------------- */
+
+#define ROBOT_SPI_OK       0
+#define ROBOT_SPI_TIMEOUT (-1)    /* a byte did not finish within its bound (a stuck SPI); CSN released */
+
+/* SPI mode 0, MSB first (AVR clk/4 = 4 MHz, STM32 at most 9 MHz); CSN high, CE low, IRQ an input
+ * with a pull-up. */
+void robot_spi_init(void);
+/* Blocking, bounded: CSN low, len bytes out of tx (NULL: 0xFF) and in to rx (NULL: dropped), CSN
+ * high.  ROBOT_SPI_OK, or ROBOT_SPI_TIMEOUT when a byte's wait ran out. */
+int8_t robot_spi_transfer(const uint8_t *tx, uint8_t *rx, uint8_t len);
+/* The radio's CE pin: 1 high, 0 low. */
+void robot_radio_ce(uint8_t on);
+/* 1 while the radio's IRQ pin is low (an unmasked RX_DR, TX_DS or MAX_RT), else 0. */
+uint8_t robot_radio_irq(void);
+
 #endif /* ROBOT_HAL_H */
