@@ -37,7 +37,8 @@ TESTS = ["stepper_init", "stepper_enable", "stepper_forward_left", "stepper_reve
          "i2c_init", "i2c_who_am_i", "i2c_write", "i2c_burst_blocking", "i2c_burst_async", "i2c_nack",
          "i2c_timeout_blocking", "i2c_timeout_async", "i2c_busy_refused", "i2c_bus_errors",
          "adc_round_robin", "adc_count_saturates", "adc_restart",
-         "uart_order", "uart_full_drops", "reset_cause", "watchdog"]
+         "uart_order", "uart_full_drops", "reset_cause", "watchdog",
+         "spi_init", "spi_transfer", "spi_stuck", "radio_ce", "radio_irq"]
 
 # (what breaks, text of the board file, its replacement, the test that must then fail)
 MUTATIONS = [
@@ -108,6 +109,26 @@ MUTATIONS = [
      "    MCUSR = 0u;                                     /* WDRF first: while it is set WDE stays on */\n"
      "    wdt_disable();", "    wdt_disable();\n    MCUSR = 0u;", "reset_cause"),
     ("15 ms watchdog", "wdt_enable(WDTO_30MS);", "wdt_enable(WDTO_15MS);", "watchdog"),
+    ("SPI at clk/16", "SPCR = (uint8_t)(BIT(SPE) | BIT(MSTR));", "SPCR = (uint8_t)(BIT(SPE) | BIT(MSTR) | BIT(SPR0));",
+     "spi_init"),
+    ("SPI mode 1", "SPCR = (uint8_t)(BIT(SPE) | BIT(MSTR));", "SPCR = (uint8_t)(BIT(SPE) | BIT(MSTR) | BIT(CPHA));",
+     "spi_init"),
+    ("SS an input", "DDRB |= (uint8_t)(BIT(RADIO_CSN) | BIT(RADIO_CE)", "DDRB |= (uint8_t)((0u) | BIT(RADIO_CE)",
+     "spi_transfer"),
+    ("CSN low before output", "    PORTB |= BIT(RADIO_CSN);                        /* high before output",
+     "    PORTB &= (uint8_t)~BIT(RADIO_CSN);              /* high before output", "spi_init"),
+    ("CSN held across bytes only", "        if (rx != NULL) rx[i] = byte;\n",
+     "        if (rx != NULL) rx[i] = byte;\n        PORTB |= BIT(RADIO_CSN);\n        PORTB &= (uint8_t)~BIT(RADIO_CSN);\n",
+     "spi_transfer"),
+    ("answer read too early", "polls != 0u && !(SPSR & BIT(SPIF))", "polls != 0u && 0", "spi_transfer"),
+    ("CSN not released on a timeout", "            result = ROBOT_SPI_TIMEOUT;\n            break;",
+     "            return ROBOT_SPI_TIMEOUT;", "spi_stuck"),
+    ("no timeout", "        if (polls == 0u) {", "        if (0) {", "spi_stuck"),
+    ("CE inverted", "if (on) PORTB |= BIT(RADIO_CE); else PORTB &= (uint8_t)~BIT(RADIO_CE);",
+     "if (!on) PORTB |= BIT(RADIO_CE); else PORTB &= (uint8_t)~BIT(RADIO_CE);", "radio_ce"),
+    ("IRQ without pull-up", "    PORTD |= BIT(RADIO_IRQ);                        /* pull-up", "    /* pull-up", "radio_irq"),
+    ("IRQ active high", "(PIND & BIT(RADIO_IRQ)) == 0u", "(PIND & BIT(RADIO_IRQ)) != 0u",
+     "radio_irq"),
 ]
 
 

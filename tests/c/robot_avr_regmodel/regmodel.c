@@ -58,6 +58,12 @@ static struct {
 
 static regmodel_wdt_t wdt;
 
+static struct {
+    regmodel_spi_t pub;
+    uint8_t spif, shifting, byte, shown, unread;
+    uint32_t started, done_at;
+} spi;
+
 static void settle(void);
 
 static void fail(const char *fmt, ...)
@@ -80,6 +86,7 @@ regmodel_twi_t *regmodel_twi(void) { return &twi.pub; }
 regmodel_adc_t *regmodel_adc(void) { return &adc.pub; }
 regmodel_uart_t *regmodel_uart(void) { return &uart.pub; }
 regmodel_wdt_t *regmodel_wdt(void) { return &wdt; }
+regmodel_spi_t *regmodel_spi(void) { return &spi.pub; }
 
 /* ---- pins ---- */
 
@@ -115,8 +122,16 @@ static void sample_pins(void)
 {
     uint8_t d = (uint8_t)(mem[PORTD] & mem[DDRD]);
     uint8_t en_low = (mem[DDRB] & BIT(PB0)) && !(mem[PORTB] & BIT(PB0));
+    uint8_t csn_high = !(mem[DDRB] & BIT(PB2)) || (mem[PORTB] & BIT(PB2));
+    uint8_t ce_high = (mem[DDRB] & BIT(PB1)) && (mem[PORTB] & BIT(PB1));
     if (en_low && !pins.en_low) pins.en_low_edges++;
     pins.en_low = en_low;
+    if (csn_high != spi.pub.csn_high) {
+        if (csn_high) spi.pub.csn_rises++; else spi.pub.csn_falls++;
+        spi.pub.csn_high = csn_high;
+    }
+    if (ce_high && !spi.pub.ce_high) spi.pub.ce_rises++;
+    spi.pub.ce_high = ce_high;
     sample_channel(&pins.ch[0], (d & BIT(PD2)) != 0u, (d & BIT(PD5)) != 0u);
     sample_channel(&pins.ch[1], (d & BIT(PD3)) != 0u, (d & BIT(PD6)) != 0u);
 }
@@ -352,6 +367,73 @@ static void uart_complete(void)
     uart_store();
 }
 
+/* ---- SPI master ---- */
+
+static void spi_store(void)
+{
+    mem[SPSR] = (uint8_t)((mem[SPSR] & BIT(SPI2X)) | (spi.spif ? BIT(SPIF) : 0u));
+}
+
+/* SPDR written: a byte starts. */
+static void spi_written(uint8_t byte)
+{
+    static const uint8_t divider[4] = {4u, 16u, 64u, 128u};
+    uint8_t spcr = mem[SPCR];
+    spi.spif = 0u;
+    spi.unread = 0u;
+    if (spi.shifting) {
+        fail("SPDR written during a byte (WCOL: the byte lost)");
+        return;
+    }
+    if ((spcr & (BIT(SPE) | BIT(MSTR))) != (BIT(SPE) | BIT(MSTR))) {
+        fail("SPDR written with the SPI off or not a master (SPCR %02X)", (unsigned)spcr);
+        return;
+    }
+    if (!(mem[DDRB] & BIT(PB2))) fail("SPI master with SS (PB2) an input: a low level there drops MSTR");
+    if ((mem[DDRB] & (BIT(PB5) | BIT(PB3))) != (BIT(PB5) | BIT(PB3))) fail("SCK (PB5) or MOSI (PB3) not an output");
+    if (spi.pub.bytes < REGMODEL_LOG) spi.pub.sent[spi.pub.bytes] = byte;
+    spi.pub.bytes++;
+    if (spi.pub.csn_high) spi.pub.bytes_csn_high++;
+    spi.pub.spcr = spcr;
+    spi.byte = spi.pub.csn_high ? 0xFFu : (uint8_t)(byte ^ REGMODEL_SPI_ANSWER);
+    spi.shifting = 1u;
+    spi.started = now;
+    spi.done_at = now + 8u * (uint32_t)(divider[spcr & 3u] >> ((mem[SPSR] & BIT(SPI2X)) ? 1 : 0));
+    spi_store();
+}
+
+static void spi_complete(void)
+{
+    spi.shifting = 0u;
+    spi.pub.byte_ticks = now - spi.started;
+    mem[SPDR] = spi.byte;
+    spi.shown = spi.byte;
+    spi.unread = 1u;
+    spi.spif = 1u;
+    spi_store();
+}
+
+/* SPDR accessed (see regmodel.h: a read or a write). */
+static void spi_accessed(void)
+{
+    if (mem[SPDR] != spi.shown || !spi.unread) {
+        spi_written(mem[SPDR]);
+    } else {
+        spi.unread = 0u;
+        spi.spif = 0u;
+        spi_store();
+    }
+    mem[SPDR] = spi.shown;
+}
+
+/* The input register of port D: outputs as driven, PD4 the radio's IRQ (pulled up or floating). */
+static uint8_t pind(void)
+{
+    uint8_t out = (uint8_t)(mem[PORTD] & mem[DDRD]);
+    uint8_t irq_high = !spi.pub.irq_low && !(mem[DDRD] & BIT(PD4)) && (mem[PORTD] & BIT(PD4));
+    return (uint8_t)((out & (uint8_t)~BIT(PD4)) | (irq_high ? BIT(PD4) : 0u));
+}
+
 /* ---- time, accesses, interrupts ---- */
 
 static void advance(uint32_t ticks)
@@ -368,6 +450,7 @@ static void advance(uint32_t ticks)
         if (twi.op != TWI_NONE && now >= twi.done_at) twi_complete();
         if (adc.converting && now >= adc.done_at) adc_complete();
         if (uart.shifting && now >= uart.done_at) uart_complete();
+        if (spi.shifting && !spi.pub.stuck && now >= spi.done_at) spi_complete();
     }
 }
 
@@ -385,6 +468,10 @@ static void settle(void)
             uart_written(mem[UDR0]);
         } else if (a == ADCSRA) {
             adc_written(mem[ADCSRA]);
+        } else if (a == SPDR) {
+            spi_accessed();
+        } else if (a == SPSR) {
+            spi_store();                            /* SPIF read-only: only SPI2X is written */
         } else if (a == TIFR1) {
             uint8_t v = mem[TIFR1];
             if (v & REGMODEL_TIFR1_MARK) {          /* a read (the value shown), or a read-modify-write */
@@ -456,6 +543,7 @@ static void begin_access(uint8_t addr, uint8_t width)
         mem[TCNT1L] = (uint8_t)now;
         mem[TCNT1H] = (uint8_t)(now >> 8);
     }
+    if (addr == PIND) mem[PIND] = pind();
     last.pending = 1u;
     last.addr = addr;
     last.width = width;
@@ -543,6 +631,8 @@ void regmodel_reset(void)
     memset(&adc, 0, sizeof adc);
     memset(&uart, 0, sizeof uart);
     memset(&wdt, 0, sizeof wdt);
+    memset(&spi, 0, sizeof spi);
+    spi.pub.csn_high = 1u;
     now = 0u;
     in_isr = 0u;
     tifr = 0u;

@@ -19,6 +19,9 @@
  *   ADC       single conversions (13 ADC clocks, 25 the first after ADEN) at the ADPS prescaler
  *   USART0    UDR0 into the transmit buffer and shift register (a byte per 160 cycles: 1 Mbaud)
  *   watchdog  the avr-libc sequences, and the rule that WDE stays on while MCUSR.WDRF is set
+ *   SPI       master bytes at the SPR/SPI2X rate, a radio on CSN (PB2) answering each byte sent
+ *             with it XOR REGMODEL_SPI_ANSWER (0xFF with CSN high: nobody drives MISO), a stuck
+ *             SPI (SPIF never set), CE (PB1), the radio's IRQ on PD4 (a floating input reads 0)
  *
  * How the model sees a write: registers the board only writes (UDR0, ADCSRA) take every
  * access as a write; a 16-bit access to OCR1A/B counts as a write (TEMP).  TWCR and TIFR1
@@ -27,7 +30,9 @@
  * the code (which never sets that bit) shows as the bit gone.  A read-modify-write of TWCR
  * is not seen (it is wrong on hardware too: it clears TWINT); one of TIFR1 that changes the
  * value shown is an error (it clears every flag set), one that does not is taken as a read.
- * Misuse the model notices (a UDR0 write with UDRE0 clear, a TWI step in a state
+ * SPDR is read and written: an access that changed
+ * the value shown is a write; one that did not is a read while a received byte waits (SPIF set
+ * since the last SPDR access), else a write of the value shown.  Misuse the model notices (a UDR0 write with UDRE0 clear, a TWI step in a state
  * where it means nothing, an interrupt storm, ...) is kept as regmodel_error().
  */
 #ifndef REGMODEL_H
@@ -124,5 +129,23 @@ typedef struct {
 } regmodel_wdt_t;
 
 regmodel_wdt_t *regmodel_wdt(void);
+
+/* ---- SPI master and the radio's pins ---- */
+#define REGMODEL_SPI_ANSWER 0x5Au
+
+typedef struct {
+    uint8_t stuck;                      /* 1: a byte never completes (SPIF never set) */
+    uint8_t irq_low;                    /* 1: the radio drives its IRQ (PD4) low */
+    uint32_t bytes;                     /* bytes started (log: the first REGMODEL_LOG) */
+    uint8_t sent[REGMODEL_LOG];
+    uint32_t bytes_csn_high;            /* bytes started while CSN was high (no radio selected) */
+    uint32_t csn_falls, csn_rises;      /* CSN edges (an input counts as high: the radio's pull-up) */
+    uint8_t csn_high, ce_high;          /* the levels now */
+    uint32_t ce_rises;
+    uint8_t spcr;                       /* SPCR at the last byte's start */
+    uint32_t byte_ticks;                /* cycles of the last byte */
+} regmodel_spi_t;
+
+regmodel_spi_t *regmodel_spi(void);
 
 #endif /* REGMODEL_H */

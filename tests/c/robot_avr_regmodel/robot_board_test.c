@@ -993,6 +993,113 @@ static void test_watchdog(void)
 
 /* ==== the runner ==== */
 
+/* ---- SPI master and the radio's pins ---- */
+
+static void test_spi_init(void)
+{
+    regmodel_spi_t *spi;
+    boot();
+    spi = regmodel_spi();
+    robot_spi_init();
+    regmodel_sync();
+    CHECK(regmodel_peek(SPCR) == (BIT(SPE) | BIT(MSTR)) && !(regmodel_peek(SPSR) & BIT(SPI2X)),
+          "SPCR %02X SPSR %02X: not mode 0, MSB first, master, clk/4", regmodel_peek(SPCR), regmodel_peek(SPSR));
+    CHECK((regmodel_peek(DDRB) & 0x3Eu) == (BIT(PB5) | BIT(PB3) | BIT(PB2) | BIT(PB1)),
+          "DDRB %02X: SCK, MOSI, CSN (SS), CE outputs, MISO an input", regmodel_peek(DDRB));
+    CHECK(spi->csn_high && spi->csn_falls == 0u, "CSN not high throughout (falls %lu)", (unsigned long)spi->csn_falls);
+    CHECK(!spi->ce_high && spi->ce_rises == 0u, "CE not low");
+    CHECK(!(regmodel_peek(DDRD) & BIT(PD4)) && (regmodel_peek(PORTD) & BIT(PD4)), "IRQ (PD4) not an input with pull-up");
+    CHECK(regmodel_pins()->en_low == 0u, "the stepper drivers enabled by the SPI set-up");
+}
+
+static void test_spi_transfer(void)
+{
+    static const uint8_t tx[6] = {0x20u, 0x0Eu, 0x00u, 0xFFu, 0x81u, 0x3Cu};
+    regmodel_spi_t *spi;
+    uint8_t rx[6], i;
+    uint32_t t0, took;
+    int8_t r;
+    boot();
+    spi = regmodel_spi();
+    robot_spi_init();
+    t0 = regmodel_now();
+    r = robot_spi_transfer(tx, rx, 6u);
+    took = regmodel_now() - t0;
+    regmodel_sync();
+    CHECK(r == ROBOT_SPI_OK, "transfer returned %d", r);
+    CHECK(spi->bytes == 6u && memcmp(spi->sent, tx, 6u) == 0, "%lu bytes sent, or not these", (unsigned long)spi->bytes);
+    for (i = 0u; i < 6u; i++)
+        CHECK(rx[i] == (uint8_t)(tx[i] ^ REGMODEL_SPI_ANSWER), "byte %u answered %02X, read %02X", i,
+              (unsigned)(tx[i] ^ REGMODEL_SPI_ANSWER), rx[i]);
+    CHECK(spi->csn_falls == 1u && spi->csn_rises == 1u && spi->csn_high, "CSN framing: %lu falls, %lu rises",
+          (unsigned long)spi->csn_falls, (unsigned long)spi->csn_rises);
+    CHECK(spi->bytes_csn_high == 0u, "%lu bytes with CSN high", (unsigned long)spi->bytes_csn_high);
+    CHECK(spi->byte_ticks == 32u, "a byte took %lu cycles, not 32 (4 MHz)", (unsigned long)spi->byte_ticks);
+    CHECK(took < 6u * 32u + 200u, "the transfer took %lu cycles", (unsigned long)took);
+    r = robot_spi_transfer(0, 0, 2u);               /* NOPs out, the answer dropped */
+    regmodel_sync();
+    CHECK(r == ROBOT_SPI_OK && spi->bytes == 8u && spi->sent[6] == 0xFFu && spi->sent[7] == 0xFFu,
+          "NULL tx: %d, bytes %02X %02X", r, spi->sent[6], spi->sent[7]);
+    CHECK(spi->csn_falls == 2u && spi->csn_rises == 2u, "a second frame: %lu falls", (unsigned long)spi->csn_falls);
+}
+
+static void test_spi_stuck(void)
+{
+    static const uint8_t tx[3] = {0x07u, 0x12u, 0x34u};
+    regmodel_spi_t *spi;
+    uint8_t rx[3] = {0u, 0u, 0u};
+    uint32_t t0, took;
+    int8_t r;
+    boot();
+    spi = regmodel_spi();
+    robot_spi_init();
+    spi->stuck = 1u;
+    t0 = regmodel_now();
+    r = robot_spi_transfer(tx, rx, 3u);
+    took = regmodel_now() - t0;
+    regmodel_sync();
+    CHECK(r == ROBOT_SPI_TIMEOUT, "a stuck SPI returned %d", r);
+    CHECK(took >= 64u && took < 2000u, "the bounded wait took %lu cycles", (unsigned long)took);
+    CHECK(spi->csn_high && spi->csn_rises == 1u, "CSN not released after the timeout");
+    CHECK(spi->bytes == 1u, "%lu bytes started after the stuck one", (unsigned long)spi->bytes);
+    spi->stuck = 0u;
+    regmodel_run(100u);                             /* the stuck byte ends */
+    r = robot_spi_transfer(tx, rx, 3u);
+    CHECK(r == ROBOT_SPI_OK && rx[2] == (uint8_t)(0x34u ^ REGMODEL_SPI_ANSWER), "after the SPI came free: %d", r);
+}
+
+static void test_radio_ce(void)
+{
+    regmodel_spi_t *spi;
+    boot();
+    spi = regmodel_spi();
+    robot_spi_init();
+    robot_radio_ce(1u);
+    regmodel_sync();
+    CHECK(spi->ce_high && spi->ce_rises == 1u, "CE not high");
+    robot_radio_ce(0u);
+    regmodel_sync();
+    CHECK(!spi->ce_high, "CE not low");
+    CHECK(spi->csn_falls == 0u, "CE moved CSN");
+}
+
+static void test_radio_irq(void)
+{
+    regmodel_spi_t *spi;
+    uint8_t v;
+    boot();
+    spi = regmodel_spi();
+    robot_spi_init();
+    v = robot_radio_irq();
+    CHECK(v == 0u, "IRQ released (pulled up): %u", v);
+    spi->irq_low = 1u;
+    v = robot_radio_irq();
+    CHECK(v == 1u, "IRQ low: %u", v);
+    spi->irq_low = 0u;
+    v = robot_radio_irq();
+    CHECK(v == 0u, "IRQ released again: %u", v);
+}
+
 static const struct { const char *name; void (*run)(void); } s_tests[] = {
     {"stepper_init", test_stepper_init},
     {"stepper_enable", test_stepper_enable},
@@ -1025,6 +1132,11 @@ static const struct { const char *name; void (*run)(void); } s_tests[] = {
     {"uart_full_drops", test_uart_full_drops},
     {"reset_cause", test_reset_cause},
     {"watchdog", test_watchdog},
+    {"spi_init", test_spi_init},
+    {"spi_transfer", test_spi_transfer},
+    {"spi_stuck", test_spi_stuck},
+    {"radio_ce", test_radio_ce},
+    {"radio_irq", test_radio_irq},
 };
 
 #define TESTS (sizeof s_tests / sizeof s_tests[0])

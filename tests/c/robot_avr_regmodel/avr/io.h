@@ -35,15 +35,36 @@ volatile uint16_t *regmodel_io16(uint8_t addr);
 #define PORTC  _SFR_MEM8(0x28)
 #define DDRD   _SFR_MEM8(0x2A)
 #define PORTD  _SFR_MEM8(0x2B)
+#define PIND   _SFR_MEM8(0x29)
 #define PB0 0
 #define PB1 1
 #define PB2 2
+#define PB3 3
+#define PB4 4
+#define PB5 5
 #define PC4 4
 #define PC5 5
 #define PD2 2
 #define PD3 3
+#define PD4 4
 #define PD5 5
 #define PD6 6
+
+/* SPI */
+#define SPCR   _SFR_MEM8(0x4C)
+#define SPR0 0
+#define SPR1 1
+#define CPHA 2
+#define CPOL 3
+#define MSTR 4
+#define DORD 5
+#define SPE  6
+#define SPIE 7
+#define SPSR   _SFR_MEM8(0x4D)
+#define SPI2X 0
+#define WCOL  6
+#define SPIF  7
+#define SPDR   _SFR_MEM8(0x4E)
 
 /* status, reset flags, watchdog */
 #define SREG   _SFR_MEM8(0x5F)

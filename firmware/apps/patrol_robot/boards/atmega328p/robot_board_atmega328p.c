@@ -667,3 +667,61 @@ void robot_uart_put(uint8_t byte)
     UCSR0B |= BIT(UDRIE0);
     board_unlock(sreg);
 }
+
+/* ==== SPI master: the NRF24L01 ========================================================= */
+
+#define SPI_SCK    PB5                /* D13 */
+#define SPI_MISO   PB4                /* D12 */
+#define SPI_MOSI   PB3                /* D11 */
+#define RADIO_CSN  PB2                /* D10, also the SPI's SS: an output keeps the SPI a master */
+#define RADIO_CE   PB1                /* D9 */
+#define RADIO_IRQ  PD4                /* D4, the radio's active-low IRQ */
+
+/* Polls of SPIF a byte may take: a byte is 32 cycles at clk/4, a poll at least 4: 8 polls; the
+ * bound (>= 400 cycles) is only reached by a stuck SPI. */
+#define SPI_BYTE_POLLS 100u
+
+/* PORTB is the main loop's only (EN, CSN, CE); PORTD's STEP and DIR bits are the compare
+ * interrupts': its bit here is a single sbi/cbi, which no interrupt can split. */
+void robot_spi_init(void)
+{
+    PORTB |= BIT(RADIO_CSN);                        /* high before output: the radio deselected */
+    PORTB &= (uint8_t)~(BIT(RADIO_CE) | BIT(SPI_SCK) | BIT(SPI_MOSI));
+    DDRB |= (uint8_t)(BIT(RADIO_CSN) | BIT(RADIO_CE) | BIT(SPI_SCK) | BIT(SPI_MOSI));
+    DDRB &= (uint8_t)~BIT(SPI_MISO);
+    DDRD &= (uint8_t)~BIT(RADIO_IRQ);
+    PORTD |= BIT(RADIO_IRQ);                        /* pull-up: no radio reads as no interrupt */
+    SPSR = 0u;                                      /* SPI2X off */
+    SPCR = (uint8_t)(BIT(SPE) | BIT(MSTR));         /* mode 0, MSB first, clk/4: 4 MHz */
+}
+
+int8_t robot_spi_transfer(const uint8_t *tx, uint8_t *rx, uint8_t len)
+{
+    int8_t result = ROBOT_SPI_OK;
+    uint8_t i;
+    PORTB &= (uint8_t)~BIT(RADIO_CSN);
+    for (i = 0u; i < len; i++) {
+        uint8_t polls, byte;
+        SPDR = tx != NULL ? tx[i] : 0xFFu;
+        for (polls = SPI_BYTE_POLLS; polls != 0u && !(SPSR & BIT(SPIF)); polls--) {
+        }
+        if (polls == 0u) {
+            result = ROBOT_SPI_TIMEOUT;
+            break;
+        }
+        byte = SPDR;                                /* SPSR read with SPIF set, then SPDR: SPIF cleared */
+        if (rx != NULL) rx[i] = byte;
+    }
+    PORTB |= BIT(RADIO_CSN);
+    return result;
+}
+
+void robot_radio_ce(uint8_t on)
+{
+    if (on) PORTB |= BIT(RADIO_CE); else PORTB &= (uint8_t)~BIT(RADIO_CE);
+}
+
+uint8_t robot_radio_irq(void)
+{
+    return (uint8_t)((PIND & BIT(RADIO_IRQ)) == 0u);          /* low: asserted */
+}
