@@ -41,6 +41,7 @@ CASES = [
     "adc_round_robin", "adc_saturation", "adc_single_channel", "adc_restart", "adc_calibration_stuck",
     "reset_power", "reset_pin", "reset_watchdog", "reset_wwdg", "reset_software", "reset_low_power",
     "watchdog_timeout", "watchdog_kick", "uart", "model_errors",
+    "spi_init", "spi_hsi_clock", "spi_transfer", "spi_stuck", "radio_ce", "radio_irq",
 ]
 
 # (case that must fail, text of robot_board_stm32f1.c, its defective replacement)
@@ -101,6 +102,22 @@ DEFECTS = [
     ("reset_power", "    RCC_CSR |= RCC_CSR_RMVF;",                  # PINRSTF taken alone, though it comes with all
      "    if (csr & RCC_CSR_PINRSTF) s_reset_cause |= ROBOT_RESET_EXTERNAL;\n    RCC_CSR |= RCC_CSR_RMVF;"),
     ("watchdog_timeout", "    IWDG_PR = 0u;", "    IWDG_PR = 1u;"),
+    ("spi_init", "(apb2_hz() >> (br + 1u)) > SPI_MAX_HZ", "(apb2_hz() >> (br + 1u)) > 2u * SPI_MAX_HZ"),
+    ("spi_init", "    GPIOA_BSRR = RADIO_CSN;                         /* CSN high before the pin drives */\n", ""),
+    ("spi_init", "SPI1_CR1 = SPI_CR1_MSTR | SPI_CR1_BR(br) | SPI_CR1_SSM | SPI_CR1_SSI | SPI_CR1_SPE;",
+     "SPI1_CR1 = SPI_CR1_MSTR | SPI_CR1_BR(br) | SPI_CR1_SSM | SPI_CR1_SSI | SPI_CR1_SPE | SPI_CR1_CPHA;"),
+    ("spi_hsi_clock", "while (br < 7u && (apb2_hz() >> (br + 1u)) > SPI_MAX_HZ) br++;", "br = apb2_hz() != 0u ? 2u : 2u;"),
+    ("spi_transfer", "        if (rx != 0) rx[i] = byte;\n",
+     "        if (rx != 0) rx[i] = byte;\n        GPIOA_BSRR = RADIO_CSN;\n        GPIOA_BSRR = RADIO_CSN << 16;\n"),
+    ("spi_transfer", "        if (!wait_bits(SPI1_SR_ADDR, SPI_SR_RXNE, SPI_SR_RXNE, bound)) {",
+     "        if (0) {"),
+    ("spi_stuck", "            result = ROBOT_SPI_TIMEOUT;\n            break;\n        }\n        SPI1_DR",
+     "            return ROBOT_SPI_TIMEOUT;\n        }\n        SPI1_DR"),
+    ("spi_stuck", "    return cycles_per_ms() / 50u;", "    return cycles_per_ms() / 5u;"),
+    ("radio_ce", "    if (on) GPIOB_BSRR = RADIO_CE;\n    else GPIOB_BRR = RADIO_CE;",
+     "    if (on) GPIOB_BRR = RADIO_CE;\n    else GPIOB_BSRR = RADIO_CE;"),
+    ("radio_irq", "    GPIOB_BSRR = RADIO_IRQ;                         /* the IRQ input's pull-up (ODR 1) */\n", ""),
+    ("radio_irq", "(GPIOB_IDR & RADIO_IRQ) == 0u", "(GPIOB_IDR & RADIO_IRQ) != 0u"),
 ]
 
 

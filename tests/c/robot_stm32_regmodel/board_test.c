@@ -1140,6 +1140,115 @@ static void case_uart(void)
     CHECK(robot_uart_free() == n, "robot_uart_free changed after the bytes went out");
 }
 
+/* ---- SPI1 and the radio's pins ----------------------------------------------------------------- */
+
+static void case_spi_init(void)
+{
+    reset72();
+    robot_spi_init();
+    regmodel_sync();
+    CHECK((regmodel.spi.cr1 & 0xFFFFu) == ((1u << 2) | (2u << 3) | (1u << 6) | (3u << 8)),
+          "CR1 0x%04X: not master, mode 0, MSB first, 8 bits, 72 MHz / 8, software NSS, on", (unsigned)regmodel.spi.cr1);
+    CHECK(regmodel_pin_mode(0, 4u) == 0x3u && regmodel_pin_mode(0, 5u) == 0xBu && regmodel_pin_mode(0, 7u) == 0xBu,
+          "PA4 0x%X PA5 0x%X PA7 0x%X: CSN output, SCK and MOSI alternate push-pull",
+          (unsigned)regmodel_pin_mode(0, 4u), (unsigned)regmodel_pin_mode(0, 5u), (unsigned)regmodel_pin_mode(0, 7u));
+    CHECK(regmodel_pin_mode(0, 6u) == 0x4u, "PA6 (MISO) 0x%X: not an input", (unsigned)regmodel_pin_mode(0, 6u));
+    CHECK(regmodel_pin_mode(1, 0u) == 0x2u && regmodel_pin_mode(1, 1u) == 0x8u && (regmodel.gpio.odr[1] & 2u),
+          "PB0 0x%X (CE output), PB1 0x%X (IRQ input with pull-up, ODR %u)", (unsigned)regmodel_pin_mode(1, 0u),
+          (unsigned)regmodel_pin_mode(1, 1u), (unsigned)((regmodel.gpio.odr[1] >> 1) & 1u));
+    CHECK(regmodel.spi.csn_high && regmodel.spi.csn_falls == 0u, "CSN not high throughout (falls %u)",
+          regmodel.spi.csn_falls);
+    CHECK(!regmodel.spi.ce_high && regmodel.spi.ce_rises == 0u, "CE not low");
+    CHECK(regmodel.gpio.level[PIN_EN] == 1u, "the stepper drivers enabled by the SPI set-up");
+}
+
+static void case_spi_hsi_clock(void)
+{
+    regmodel_reset(8000000u, REGMODEL_CFGR_HSI, CSR_POR | CSR_PIN);
+    robot_spi_init();
+    regmodel_sync();
+    CHECK(((regmodel.spi.cr1 >> 3) & 7u) == 0u, "BR %u at 8 MHz: not /2 = 4 MHz", (unsigned)((regmodel.spi.cr1 >> 3) & 7u));
+}
+
+static void case_spi_transfer(void)
+{
+    static const uint8_t tx[6] = {0x20u, 0x0Eu, 0x00u, 0xFFu, 0x81u, 0x3Cu};
+    uint8_t rx[6];
+    unsigned i;
+    uint64_t t0, took;
+    int8_t r;
+    reset72();
+    robot_spi_init();
+    t0 = now();
+    r = robot_spi_transfer(tx, rx, 6u);
+    took = now() - t0;
+    CHECK(r == ROBOT_SPI_OK, "transfer returned %d", r);
+    CHECK(regmodel.spi.bytes == 6u && memcmp(regmodel.spi.sent, tx, 6u) == 0, "%u bytes sent, or not these",
+          regmodel.spi.bytes);
+    for (i = 0u; i < 6u; i++)
+        CHECK(rx[i] == (uint8_t)(tx[i] ^ REGMODEL_SPI_ANSWER), "byte %u: read 0x%02X", i, rx[i]);
+    CHECK(regmodel.spi.csn_falls == 1u && regmodel.spi.csn_rises == 1u && regmodel.spi.csn_high,
+          "CSN framing: %u falls, %u rises", regmodel.spi.csn_falls, regmodel.spi.csn_rises);
+    CHECK(regmodel.spi.bytes_csn_high == 0u && regmodel.spi.overruns == 0u, "%u bytes with CSN high, %u overruns",
+          regmodel.spi.bytes_csn_high, regmodel.spi.overruns);
+    CHECK(regmodel.spi.byte_cycles == 64u, "a byte took %lu cycles, not 64 (9 MHz)", (unsigned long)regmodel.spi.byte_cycles);
+    CHECK(took < us(30), "6 bytes took %ld us", to_us(took));
+    r = robot_spi_transfer(0, 0, 2u);
+    regmodel_sync();
+    CHECK(r == ROBOT_SPI_OK && regmodel.spi.bytes == 8u && regmodel.spi.sent[6] == 0xFFu && regmodel.spi.sent[7] == 0xFFu,
+          "NULL tx: %d", r);
+    CHECK(regmodel.spi.csn_falls == 2u && regmodel.spi.csn_rises == 2u, "a second frame: %u falls", regmodel.spi.csn_falls);
+}
+
+static void case_spi_stuck(void)
+{
+    static const uint8_t tx[3] = {0x07u, 0x12u, 0x34u};
+    uint8_t rx[3] = {0u, 0u, 0u};
+    uint64_t t0, took;
+    int8_t r;
+    reset72();
+    robot_spi_init();
+    regmodel.spi.stuck = 1u;
+    t0 = now();
+    r = robot_spi_transfer(tx, rx, 3u);
+    took = now() - t0;
+    CHECK(r == ROBOT_SPI_TIMEOUT, "a stuck SPI returned %d", r);
+    CHECK(took >= us(20) && took < us(40), "the bounded wait took %ld us, not ~20", to_us(took));
+    CHECK(regmodel.spi.csn_high && regmodel.spi.csn_rises == 1u, "CSN not released after the timeout");
+    CHECK(regmodel.spi.bytes == 0u, "%u bytes written to a stuck SPI", regmodel.spi.bytes);
+    regmodel.spi.stuck = 0u;
+    r = robot_spi_transfer(tx, rx, 3u);
+    CHECK(r == ROBOT_SPI_OK && rx[2] == (uint8_t)(0x34u ^ REGMODEL_SPI_ANSWER), "after the SPI came free: %d", r);
+}
+
+static void case_radio_ce(void)
+{
+    reset72();
+    robot_spi_init();
+    robot_radio_ce(1u);
+    regmodel_sync();
+    CHECK(regmodel.spi.ce_high && regmodel.spi.ce_rises == 1u, "CE not high");
+    robot_radio_ce(0u);
+    regmodel_sync();
+    CHECK(!regmodel.spi.ce_high, "CE not low");
+    CHECK(regmodel.spi.csn_falls == 0u, "CE moved CSN");
+}
+
+static void case_radio_irq(void)
+{
+    uint8_t v;
+    reset72();
+    robot_spi_init();
+    v = robot_radio_irq();
+    CHECK(v == 0u, "IRQ released (pulled up): %u", v);
+    regmodel.spi.irq_low = 1u;
+    v = robot_radio_irq();
+    CHECK(v == 1u, "IRQ low: %u", v);
+    regmodel.spi.irq_low = 0u;
+    v = robot_radio_irq();
+    CHECK(v == 0u, "IRQ released again: %u", v);
+}
+
 /* The model's own error checks count (so "no model error" in every case means something). */
 static void case_model_errors(void)
 {
@@ -1174,6 +1283,7 @@ static const test_case_t cases[] = {
     CASE(adc_calibration_stuck),
     CASE(reset_power), CASE(reset_pin), CASE(reset_watchdog), CASE(reset_wwdg), CASE(reset_software),
     CASE(reset_low_power), CASE(watchdog_timeout), CASE(watchdog_kick), CASE(uart), CASE(model_errors),
+    CASE(spi_init), CASE(spi_hsi_clock), CASE(spi_transfer), CASE(spi_stuck), CASE(radio_ce), CASE(radio_irq),
 };
 
 int main(int argc, char **argv)

@@ -116,7 +116,39 @@ static void gpio_update(void)
     } while (again);
 }
 
-/* A CR write may change only the board's pins: PA0..PA7 to analog, PB5-7 and PB12-15. */
+/* PA4 (CSN) an output, PA5/PA7 (SCK, MOSI) alternate push-pull outputs, PA6 (MISO) an input, or
+ * analog (reset state of the ADC's set-up). */
+static int spi_pin_mode_ok(unsigned pin, uint32_t field)
+{
+    int output = (field & 3u) != 0u;
+    if (field == 0u) return 1;
+    if (pin == 4u) return output && (field & 0xCu) == 0u;
+    if (pin == 6u) return field == 0x4u || field == 0x8u;
+    return output && (field & 0xCu) == 0x8u;
+}
+
+/* The radio's pins after a GPIO change: CSN (PA4, an input counts as high) and CE (PB0). */
+static void spi_pins_update(void)
+{
+    uint32_t csn_mode = regmodel_pin_mode(0, 4u), ce_mode = regmodel_pin_mode(1, 0u);
+    uint8_t csn_high = (uint8_t)(!((csn_mode & 3u) != 0u && (csn_mode & 8u) == 0u) || ((M.gpio.odr[0] >> 4) & 1u));
+    uint8_t ce_high = (uint8_t)((ce_mode & 3u) != 0u && (ce_mode & 8u) == 0u && (M.gpio.odr[1] & 1u));
+    if (csn_high != M.spi.csn_high) {
+        if (csn_high) M.spi.csn_rises++; else M.spi.csn_falls++;
+        M.spi.csn_high = csn_high;
+    }
+    if (ce_high && !M.spi.ce_high) M.spi.ce_rises++;
+    M.spi.ce_high = ce_high;
+}
+
+/* PB1, the radio's IRQ: low when driven so, else high with the input's pull-up, else 0 (floating). */
+static uint32_t radio_irq_level(void)
+{
+    return !M.spi.irq_low && regmodel_pin_mode(1, 1u) == 0x8u && (M.gpio.odr[1] & 2u) ? 1u : 0u;
+}
+
+/* A CR write may change only the board's pins: PA0..PA3 to analog, PA4..PA7 for SPI1, PB0-1, PB5-7
+ * and PB12-15. */
 static void gpio_cr_write(int port, int high, uint32_t v)
 {
     uint32_t *cr = high ? &M.gpio.crh[port] : &M.gpio.crl[port];
@@ -126,12 +158,67 @@ static void gpio_cr_write(int port, int high, uint32_t v)
         unsigned pin = f + (high ? 8u : 0u);
         uint32_t field = (v >> (4u * f)) & 0xFu;
         if (((changed >> (4u * f)) & 0xFu) == 0u) continue;
-        if (port == 0 ? (high || field != 0u)
-                      : !(pin == 5u || pin == 6u || pin == 7u || (pin >= 12u && pin <= 15u)))
+        if (port == 0 ? (high || (pin < 4u && field != 0u) || (pin >= 4u && !spi_pin_mode_ok(pin, field)))
+                      : !(pin <= 1u || pin == 5u || pin == 6u || pin == 7u || (pin >= 12u && pin <= 15u)))
             model_error("GPIO%c pin %u set to mode 0x%X: not the board's", port ? 'B' : 'A', pin, (unsigned)field);
     }
     *cr = v;
     if (port == 1) gpio_update();
+    spi_pins_update();
+}
+
+/* ---- SPI1 ------------------------------------------------------------------------------------------- */
+
+static uint64_t spi_byte_cycles(void)
+{
+    return 8u * (2u << ((M.spi.cr1 >> 3) & 7u)) * apb2_div();
+}
+
+static void spi_begin(uint8_t byte)
+{
+    if (M.spi.bytes < REGMODEL_SPI_LOG) M.spi.sent[M.spi.bytes] = byte;
+    M.spi.bytes++;
+    if (M.spi.csn_high) M.spi.bytes_csn_high++;
+    M.spi.cr1_at_byte = M.spi.cr1;
+    M.spi.answer = M.spi.csn_high ? 0xFFu : (uint8_t)(byte ^ REGMODEL_SPI_ANSWER);
+    M.spi.shifting = 1u;
+    M.spi.start_t = M.now;
+    M.spi.done_t = M.now + spi_byte_cycles();
+}
+
+static void spi_dr_write(uint8_t v)
+{
+    uint32_t cr1 = M.spi.cr1;
+    if (!(cr1 & (1u << 6))) {
+        model_error("SPI1 DR written with SPE off");
+        return;
+    }
+    if (!(cr1 & (1u << 2)) || (cr1 & (3u << 8)) != (3u << 8))
+        model_error("SPI1 not a master with software NSS high (CR1 0x%04X): a mode fault", (unsigned)cr1);
+    if (M.spi.stuck || M.spi.buffered) {
+        model_error("SPI1 DR written with TXE 0: a byte lost");
+        return;
+    }
+    if (M.spi.shifting) {
+        M.spi.buffer = v;
+        M.spi.buffered = 1u;
+    } else {
+        spi_begin(v);
+    }
+}
+
+static void spi_process(void)
+{
+    if (!M.spi.shifting || M.spi.stuck || M.now < M.spi.done_t) return;
+    M.spi.shifting = 0u;
+    M.spi.byte_cycles = M.now - M.spi.start_t;
+    if (M.spi.rxne) M.spi.overruns++;
+    M.spi.dr = M.spi.answer;
+    M.spi.rxne = 1u;
+    if (M.spi.buffered) {
+        M.spi.buffered = 0u;
+        spi_begin(M.spi.buffer);
+    }
 }
 
 /* ---- TIM2 ------------------------------------------------------------------------------------- */
@@ -603,9 +690,11 @@ static uint32_t reg_peek(uint32_t addr)
         case 0x08u: {
             uint32_t idr = 0u;
             unsigned i;
-            if (port == 1)
+            if (port == 1) {
                 for (i = 0u; i < sizeof tracked_pins; i++)
                     idr |= (uint32_t)M.gpio.level[tracked_pins[i]] << tracked_pins[i];
+                idr |= (uint32_t)M.spi.ce_high | radio_irq_level() << 1;
+            }
             return idr;
         }
         case 0x0Cu: return M.gpio.odr[port];
@@ -640,6 +729,17 @@ static uint32_t reg_peek(uint32_t addr)
         case 0x18u: return (M.i2c.master ? 1u : 0u) | (i2c_busy() ? 2u : 0u) | (M.i2c.tra ? 4u : 0u);
         case 0x1Cu: return M.i2c.ccr;
         case 0x20u: return M.i2c.trise;
+        default: break;
+        }
+    } else if (addr >= 0x40013000u && addr < 0x40013400u) {
+        need_clock(M.rcc.apb2enr, 1u << 12, "SPI1", addr);
+        switch (addr & 0xFFu) {
+        case 0x00u: return M.spi.cr1;
+        case 0x04u: return M.spi.cr2;
+        case 0x08u:
+            return (M.spi.rxne ? 1u : 0u) | (!M.spi.stuck && !M.spi.buffered ? 2u : 0u)
+                 | (M.spi.shifting ? 0x80u : 0u);
+        case 0x0Cu: return M.spi.dr | 0xA500u;   /* reserved bits shown set: a byte written always differs */
         default: break;
         }
     } else if (addr >= 0x40012400u && addr < 0x40012800u) {
@@ -683,6 +783,7 @@ static void reg_read_effect(uint32_t addr)
     case 0x40005414u: M.i2c.sr1_read = 1u; break;
     case 0x40005418u: i2c_sr2_read_effect(); break;
     case 0x40005410u: i2c_dr_read_effect(); break;
+    case 0x4001300Cu: M.spi.rxne = 0u; break;
     case 0x4001244Cu:
         if (M.adc.sr & ADC_EOC) {
             M.adc.serviced[M.adc.dr_ch & 7u]++;
@@ -695,7 +796,8 @@ static void reg_read_effect(uint32_t addr)
 
 static int has_read_effect(uint32_t addr)
 {
-    return addr == 0x40005414u || addr == 0x40005418u || addr == 0x40005410u || addr == 0x4001244Cu;
+    return addr == 0x40005414u || addr == 0x40005418u || addr == 0x40005410u || addr == 0x4001244Cu
+        || addr == 0x4001300Cu;
 }
 
 static void enable_write(uint32_t *enr, uint32_t v, const char *name)
@@ -717,6 +819,7 @@ static void reg_write(uint32_t addr, uint32_t v)
         default: model_error("write of GPIO register 0x%08X", (unsigned)addr); return;
         }
         if (port == 1) gpio_update();
+        spi_pins_update();
         return;
     }
     if (addr >= 0x40000000u && addr < 0x40000400u) {
@@ -759,6 +862,13 @@ static void reg_write(uint32_t addr, uint32_t v)
             if ((addr & 0xFFu) == 0x1Cu) M.i2c.ccr = v;
             else M.i2c.trise = v;
             return;
+        default: break;
+        }
+    } else if (addr >= 0x40013000u && addr < 0x40013400u) {
+        switch (addr & 0xFFu) {
+        case 0x00u: M.spi.cr1 = v & 0xFFFFu; return;
+        case 0x04u: M.spi.cr2 = v & 0xFFu; return;
+        case 0x0Cu: spi_dr_write((uint8_t)v); return;
         default: break;
         }
     } else if (addr >= 0x40012400u && addr < 0x40012800u) {
@@ -852,6 +962,7 @@ static uint64_t next_event(void)
     if (M.iwdg.running && M.iwdg.next_dec < t) t = M.iwdg.next_dec;
     if (M.iwdg.pvu_until && M.iwdg.pvu_until < t) t = M.iwdg.pvu_until;
     if (M.iwdg.rvu_until && M.iwdg.rvu_until < t) t = M.iwdg.rvu_until;
+    if (M.spi.shifting && !M.spi.stuck && M.spi.done_t < t) t = M.spi.done_t;
     return t;
 }
 
@@ -907,6 +1018,7 @@ static void advance(uint64_t cycles)
         i2c_update();
         adc_process();
         iwdg_process();
+        spi_process();
         dispatch();
     }
 }
@@ -977,6 +1089,7 @@ void regmodel_reset(uint32_t hclk, uint32_t cfgr, uint32_t csr)
     for (i = 0u; i < 8u; i++) M.adc.input[i] = (uint16_t)(500u + 400u * i);
     for (i = 0u; i < 16u; i++) M.gpio.level[i] = 0u;
     for (i = 0u; i < sizeof tracked_pins; i++) M.gpio.level[tracked_pins[i]] = gpiob_level(tracked_pins[i]);
+    M.spi.csn_high = 1u;                     /* PA4 a floating input */
 }
 
 /* ---- the hal functions the board calls ------------------------------------------------------------------- */

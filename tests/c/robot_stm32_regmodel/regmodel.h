@@ -3,7 +3,10 @@
  * RCC (clock enables, CFGR, CSR), GPIOA/GPIOB (modes, ODR/BSRR/BRR, IDR, a log of pin edges),
  * TIM2 (prescaler, counter, compares -> TIM2_IRQHandler), I2C1 with an MPU6050-like slave (SR1/SR2
  * flag sequences timed at the configured SCL rate), ADC1 (calibration, conversions -> EOC ->
- * ADC1_2_IRQHandler), IWDG, NVIC ISER/ICER/ICPR, and the hal functions the board calls.
+ * ADC1_2_IRQHandler), IWDG, NVIC ISER/ICER/ICPR, SPI1 master with a radio on CSN (PA4) that answers
+ * each byte with it XOR REGMODEL_SPI_ANSWER (0xFF with CSN high), CE (PB0) and the radio's IRQ (PB1:
+ * low when the test says, else its pull-up; a floating input reads 0), and the hal functions the
+ * board calls.
  *
  * Time is CPU cycles at hclk; each register access costs REGMODEL_ACCESS_CYCLES, so the board's
  * busy waits move time on.  Interrupts run between main-loop register accesses when enabled
@@ -22,6 +25,8 @@
 #define REGMODEL_EDGES         32768u
 #define REGMODEL_UART          1024u
 #define REGMODEL_ADC_SEQ       64u
+#define REGMODEL_SPI_LOG       256u
+#define REGMODEL_SPI_ANSWER    0x5Au
 
 /* CFGR of hal_init at 72 MHz from an 8 MHz crystal (PLL x9, APB1 /2), and on the HSI fallback. */
 #define REGMODEL_CFGR_72MHZ    ((7u << 18) | (1u << 16) | (4u << 8) | (2u << 2) | 2u)
@@ -102,6 +107,21 @@ typedef struct {
         uint64_t pvu_until, rvu_until, next_dec, reset_at;   /* reset_at: 0 none */
         unsigned ignored_writes;
     } iwdg;
+
+    struct {
+        uint32_t cr1, cr2;
+        uint8_t stuck;                        /* 1: TXE never set, no byte completes */
+        uint8_t irq_low;                      /* 1: the radio drives IRQ (PB1) low */
+        uint8_t dr, rxne, shifting, buffered, buffer, answer;
+        uint64_t start_t, done_t;
+        /* what happened */
+        uint8_t sent[REGMODEL_SPI_LOG];
+        unsigned bytes, bytes_csn_high, overruns;
+        unsigned csn_falls, csn_rises, ce_rises;
+        uint8_t csn_high, ce_high;
+        uint32_t cr1_at_byte;                 /* CR1 when the last byte started */
+        uint64_t byte_cycles;                 /* CPU cycles of the last byte */
+    } spi;
 
     uint8_t uart[REGMODEL_UART];
     unsigned n_uart;

@@ -10,6 +10,8 @@
  *   ADC1       PA0 = IN0 (position rangefinder), PA1 = IN1 (obstacle rangefinder), EOC interrupt.
  *   IWDG       ~32 ms.   Reset cause: RCC_CSR.
  *   UART       USART1 through hal_uart_putc (polled).
+ *   SPI1       the NRF24L01: SCK PA5, MISO PA6, MOSI PA7, CSN PA4, CE PB0, IRQ PB1; master, mode 0,
+ *              at most 9 MHz, polled.
  *
  * Every register access goes through ROBOT_REG(address); the host tests build this file unchanged
  * with -DROBOT_REG_MODEL, which maps the accesses (and the interrupt masking) onto a register
@@ -47,6 +49,7 @@ static inline void robot_irq_restore(uint32_t primask)
 #define RCC_CSR         ROBOT_REG(0x40021024u)
 
 #define GPIOA_CRL       ROBOT_REG(0x40010800u)
+#define GPIOA_BSRR      ROBOT_REG(0x40010810u)
 #define GPIOB_CRL       ROBOT_REG(0x40010C00u)
 #define GPIOB_CRH       ROBOT_REG(0x40010C04u)
 #define GPIOB_IDR_ADDR  0x40010C08u
@@ -84,6 +87,12 @@ static inline void robot_irq_restore(uint32_t primask)
 #define ADC1_SQR3       ROBOT_REG(0x40012434u)
 #define ADC1_DR         ROBOT_REG(0x4001244Cu)
 
+#define SPI1_CR1        ROBOT_REG(0x40013000u)
+#define SPI1_CR2        ROBOT_REG(0x40013004u)
+#define SPI1_SR_ADDR    0x40013008u
+#define SPI1_SR         ROBOT_REG(SPI1_SR_ADDR)
+#define SPI1_DR         ROBOT_REG(0x4001300Cu)
+
 #define IWDG_KR         ROBOT_REG(0x40003000u)
 #define IWDG_PR         ROBOT_REG(0x40003004u)
 #define IWDG_RLR        ROBOT_REG(0x40003008u)
@@ -95,6 +104,7 @@ static inline void robot_irq_restore(uint32_t primask)
 #define RCC_APB2_IOPA   (1u << 2)
 #define RCC_APB2_IOPB   (1u << 3)
 #define RCC_APB2_ADC1   (1u << 9)
+#define RCC_APB2_SPI1   (1u << 12)
 #define RCC_APB1_TIM2   (1u << 0)
 #define RCC_APB1_I2C1   (1u << 21)
 #define RCC_CFGR_ADCPRE_8 (3u << 14)          /* ADC clock = APB2 / 8: 9 MHz at 72 MHz (max 14) */
@@ -111,6 +121,10 @@ static inline void robot_irq_restore(uint32_t primask)
 #define GPIO_OUT_PP     0x2u                  /* output push-pull, 2 MHz */
 #define GPIO_OUT_OD     0x7u                  /* output open-drain, 50 MHz */
 #define GPIO_AF_OD      0xFu                  /* alternate function open-drain, 50 MHz */
+#define GPIO_AF_PP      0xBu                  /* alternate function push-pull, 50 MHz */
+#define GPIO_OUT_PP_50  0x3u                  /* output push-pull, 50 MHz */
+#define GPIO_IN_FLOAT   0x4u                  /* input, floating */
+#define GPIO_IN_PULL    0x8u                  /* input with pull-up (ODR 1) or pull-down (ODR 0) */
 
 #define TIM_CR1_CEN     (1u << 0)
 #define TIM_SR_CCIF(ch) (1u << (1u + (uint32_t)(ch)))   /* CC1IF, CC2IF */
@@ -796,4 +810,88 @@ uint16_t robot_uart_free(void)
 void robot_uart_put(uint8_t byte)
 {
     hal_uart_putc(byte);
+}
+
+/* ---- SPI1 master: the NRF24L01 ------------------------------------------------------------------ */
+
+#define RADIO_CSN       (1u << 4)             /* PA4 */
+#define RADIO_CE        (1u << 0)             /* PB0 */
+#define RADIO_IRQ       (1u << 1)             /* PB1, active low */
+#define SPI_PINS_MASK   (GPIO_FIELD(4, 0xFu) | GPIO_FIELD(5, 0xFu) | GPIO_FIELD(6, 0xFu) | GPIO_FIELD(7, 0xFu))
+#define RADIO_PINS_MASK (GPIO_FIELD(0, 0xFu) | GPIO_FIELD(1, 0xFu))
+#define SPI_MAX_HZ      9000000u              /* what the robot's wiring is specified for (the NRF: 10 MHz) */
+#define SPI_CR1_CPHA    (1u << 0)
+#define SPI_CR1_CPOL    (1u << 1)
+#define SPI_CR1_MSTR    (1u << 2)
+#define SPI_CR1_BR(n)   ((uint32_t)(n) << 3)  /* f_PCLK2 / 2^(n + 1) */
+#define SPI_CR1_SPE     (1u << 6)
+#define SPI_CR1_SSI     (1u << 8)
+#define SPI_CR1_SSM     (1u << 9)             /* software NSS, held high by SSI: no mode fault */
+#define SPI_SR_RXNE     (1u << 0)
+#define SPI_SR_TXE      (1u << 1)
+
+/* The APB2 clock (SPI1's): the core clock divided by RCC_CFGR.PPRE2. */
+static uint32_t apb2_hz(void)
+{
+    uint32_t ppre2 = (RCC_CFGR >> 11) & 7u;
+    return ppre2 < 4u ? hal_cpu_hz() : hal_cpu_hz() >> (ppre2 - 3u);
+}
+
+/* Cycles of hal_cycles() a byte's TXE or RXNE may take: 20 us (a byte is ~1 us at 9 MHz). */
+static uint32_t spi_byte_bound(void)
+{
+    return cycles_per_ms() / 50u;
+}
+
+void robot_spi_init(void)
+{
+    uint32_t br = 0u;
+    while (br < 7u && (apb2_hz() >> (br + 1u)) > SPI_MAX_HZ) br++;   /* 72 MHz: /8 = 9 MHz */
+    RCC_APB2ENR |= RCC_APB2_IOPA | RCC_APB2_IOPB | RCC_APB2_SPI1;
+    GPIOA_BSRR = RADIO_CSN;                         /* CSN high before the pin drives */
+    GPIOB_BSRR = RADIO_IRQ;                         /* the IRQ input's pull-up (ODR 1) */
+    GPIOB_BRR = RADIO_CE;
+    GPIOA_CRL = (GPIOA_CRL & ~SPI_PINS_MASK) | GPIO_FIELD(4, GPIO_OUT_PP_50) | GPIO_FIELD(5, GPIO_AF_PP)
+              | GPIO_FIELD(6, GPIO_IN_FLOAT) | GPIO_FIELD(7, GPIO_AF_PP);
+    GPIOB_CRL = (GPIOB_CRL & ~RADIO_PINS_MASK) | GPIO_FIELD(0, GPIO_OUT_PP) | GPIO_FIELD(1, GPIO_IN_PULL);
+    SPI1_CR1 = 0u;
+    SPI1_CR2 = 0u;
+    SPI1_CR1 = SPI_CR1_MSTR | SPI_CR1_BR(br) | SPI_CR1_SSM | SPI_CR1_SSI;   /* mode 0, MSB first, 8 bits */
+    SPI1_CR1 = SPI_CR1_MSTR | SPI_CR1_BR(br) | SPI_CR1_SSM | SPI_CR1_SSI | SPI_CR1_SPE;
+}
+
+int8_t robot_spi_transfer(const uint8_t *tx, uint8_t *rx, uint8_t len)
+{
+    uint32_t bound = spi_byte_bound();
+    int8_t result = ROBOT_SPI_OK;
+    uint8_t i;
+    if (SPI1_SR & SPI_SR_RXNE) (void)SPI1_DR;      /* a byte left by a timed-out transfer */
+    GPIOA_BSRR = RADIO_CSN << 16;                   /* CSN low */
+    for (i = 0u; i < len; i++) {
+        uint8_t byte;
+        if (!wait_bits(SPI1_SR_ADDR, SPI_SR_TXE, SPI_SR_TXE, bound)) {
+            result = ROBOT_SPI_TIMEOUT;
+            break;
+        }
+        SPI1_DR = tx != 0 ? tx[i] : 0xFFu;
+        if (!wait_bits(SPI1_SR_ADDR, SPI_SR_RXNE, SPI_SR_RXNE, bound)) {
+            result = ROBOT_SPI_TIMEOUT;
+            break;
+        }
+        byte = (uint8_t)SPI1_DR;
+        if (rx != 0) rx[i] = byte;
+    }
+    GPIOA_BSRR = RADIO_CSN;                         /* CSN high: RXNE of the last byte ends its clocks */
+    return result;
+}
+
+void robot_radio_ce(uint8_t on)
+{
+    if (on) GPIOB_BSRR = RADIO_CE;
+    else GPIOB_BRR = RADIO_CE;
+}
+
+uint8_t robot_radio_irq(void)
+{
+    return (uint8_t)((GPIOB_IDR & RADIO_IRQ) == 0u);        /* low: asserted */
 }
