@@ -8,7 +8,7 @@ ifeq ($(wildcard $(GEN_DIR)/robot_config.h),)
 $(error APP=$(APP): no robot_config.h in GEN=$(GEN) (it3gen build --app patrol-robot generates it))
 endif
 APP_SRCS := $(addprefix $(APP_DIR)/,robot_app.c safety.c telemetry.c stepper_profile.c mpu6050.c sharp.c \
-              measure.c reference.c) \
+              measure.c reference.c nrf24l01.c) \
             $(wildcard $(APP_DIR)/boards/$(TARGET)/*.c)
 # On the ATmega328P the fast controller (products inlined: half the cycles of the small one) and the
 # reference table fit the flash only with link-time optimisation (about 2 KB less code); the fat
