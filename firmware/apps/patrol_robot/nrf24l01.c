@@ -165,7 +165,20 @@ int8_t nrf24l01_init(const nrf24l01_config_t *config)
 {
     static const uint8_t rf_rate[3] = {RF_DR_LOW, 0u, RF_DR_HIGH};
     uint8_t base = (uint8_t)(CONFIG_EN_CRC | CONFIG_CRCO | (config->role == NRF24L01_PRX ? CONFIG_PRIM_RX : 0u));
-    uint8_t status = 0u;
+    /* the one-byte registers, each written and read back (CONFIG first: powered down meanwhile) */
+    const uint8_t setup[8][2] = {
+        {REG_CONFIG, base},
+        {REG_EN_AA, PIPE0},
+        {REG_EN_RXADDR, PIPE0},
+        {REG_SETUP_AW, SETUP_AW_5},
+        {REG_SETUP_RETR, (uint8_t)((config->retry_delay << 4) | config->retransmits)},
+        {REG_RF_CH, config->channel},
+        {REG_RF_SETUP, (uint8_t)(rf_rate[config->rate % 3u] | (config->power << 1))},
+        {REG_RX_PW_P0, NRF24L01_PAYLOAD},
+    };
+    static const uint8_t address_regs[2] = {REG_TX_ADDR, REG_RX_ADDR_P0};   /* the same: ACKs come on pipe 0 */
+    static const uint8_t flushes[2] = {CMD_FLUSH_TX, CMD_FLUSH_RX};
+    uint8_t status = 0u, i;
     int8_t rc = config_valid(config);
     s_radio.ready = 0u;
     s_radio.in_flight = 0u;
@@ -174,21 +187,10 @@ int8_t nrf24l01_init(const nrf24l01_config_t *config)
     if (rc != NRF24L01_OK) return rc;
     robot_radio_ce(0u);
     rc = wait_for_part();
-    if (rc == NRF24L01_OK) rc = write_checked1(REG_CONFIG, base);                  /* powered down */
-    if (rc == NRF24L01_OK) rc = write_checked1(REG_EN_AA, PIPE0);
-    if (rc == NRF24L01_OK) rc = write_checked1(REG_EN_RXADDR, PIPE0);
-    if (rc == NRF24L01_OK) rc = write_checked1(REG_SETUP_AW, SETUP_AW_5);
-    if (rc == NRF24L01_OK)
-        rc = write_checked1(REG_SETUP_RETR, (uint8_t)((config->retry_delay << 4) | config->retransmits));
-    if (rc == NRF24L01_OK) rc = write_checked1(REG_RF_CH, config->channel);
-    if (rc == NRF24L01_OK)
-        rc = write_checked1(REG_RF_SETUP, (uint8_t)(rf_rate[config->rate] | (config->power << 1)));
-    if (rc == NRF24L01_OK) rc = write_checked(REG_TX_ADDR, config->address, NRF24L01_ADDRESS);
-    if (rc == NRF24L01_OK) rc = write_checked(REG_RX_ADDR_P0, config->address, NRF24L01_ADDRESS);
-    if (rc == NRF24L01_OK) rc = write_checked1(REG_RX_PW_P0, NRF24L01_PAYLOAD);
+    for (i = 0u; i < 8u && rc == NRF24L01_OK; i++) rc = write_checked1(setup[i][0], setup[i][1]);
+    for (i = 0u; i < 2u && rc == NRF24L01_OK; i++) rc = write_checked(address_regs[i], config->address, NRF24L01_ADDRESS);
     if (rc == NRF24L01_OK) rc = enable_ack_payloads();
-    if (rc == NRF24L01_OK) rc = command(CMD_FLUSH_TX, NULL, NULL, 0u, NULL);
-    if (rc == NRF24L01_OK) rc = command(CMD_FLUSH_RX, NULL, NULL, 0u, NULL);
+    for (i = 0u; i < 2u && rc == NRF24L01_OK; i++) rc = command(flushes[i], NULL, NULL, 0u, NULL);
     if (rc == NRF24L01_OK) rc = write_reg(REG_STATUS, (uint8_t)(STATUS_RX_DR | STATUS_TX_DS | STATUS_MAX_RT));
     if (rc == NRF24L01_OK) rc = command(CMD_NOP, NULL, NULL, 0u, &status);
     if (rc == NRF24L01_OK && (status & (STATUS_RX_DR | STATUS_TX_DS | STATUS_MAX_RT)) != 0u)
