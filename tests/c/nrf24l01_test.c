@@ -162,12 +162,19 @@ static void reg_write(uint8_t reg, uint8_t k, uint8_t v)
     }
 }
 
-int8_t robot_spi_transfer(const uint8_t *tx, uint8_t *rx, uint8_t len)
+/* The part's answer to one CSN frame.  tx and rx may be the same buffer, as on the boards: the frame
+ * is copied in first. */
+int8_t robot_spi_transfer(const uint8_t *tx_in, uint8_t *rx, uint8_t len)
 {
-    uint8_t cmd, k;
+    uint8_t tx[1u + NRF24L01_PAYLOAD], cmd, k;
     m.transfers++;
     s_now += (uint32_t)len * SPI_BYTE_CYCLES;
     if (m.spi_fail) return ROBOT_SPI_TIMEOUT;
+    if (len > sizeof tx) {
+        printf("model: a frame of %u bytes\n", (unsigned)len);
+        return ROBOT_SPI_TIMEOUT;
+    }
+    memcpy(tx, tx_in, len);
     if (!m.present) {
         if (rx != NULL) memset(rx, m.floating, len);
         return ROBOT_SPI_OK;

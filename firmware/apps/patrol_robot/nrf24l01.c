@@ -85,13 +85,13 @@ static void wait_us(uint32_t us)
  * NULL).  *status gets the STATUS byte every command returns first (may be NULL). */
 static int8_t command(uint8_t cmd, const uint8_t *data, uint8_t *in, uint8_t len, uint8_t *status)
 {
-    uint8_t tx[1u + NRF24L01_PAYLOAD], rx[1u + NRF24L01_PAYLOAD];
+    uint8_t frame[1u + NRF24L01_PAYLOAD];     /* out and in at once: each byte is sent before its answer lands */
     uint8_t i;
-    tx[0] = cmd;
-    for (i = 0u; i < len; i++) tx[1u + i] = data != NULL ? data[i] : CMD_NOP;
-    if (robot_spi_transfer(tx, rx, (uint8_t)(len + 1u)) < 0) return NRF24L01_ERR_SPI;
-    if (status != NULL) *status = rx[0];
-    for (i = 0u; i < len && in != NULL; i++) in[i] = rx[1u + i];
+    frame[0] = cmd;
+    for (i = 0u; i < len; i++) frame[1u + i] = data != NULL ? data[i] : CMD_NOP;
+    if (robot_spi_transfer(frame, frame, (uint8_t)(len + 1u)) < 0) return NRF24L01_ERR_SPI;
+    if (status != NULL) *status = frame[0];
+    for (i = 0u; i < len && in != NULL; i++) in[i] = frame[1u + i];
     return NRF24L01_OK;
 }
 

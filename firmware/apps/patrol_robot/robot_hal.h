@@ -97,7 +97,8 @@ void robot_uart_put(uint8_t byte);
  * with a pull-up. */
 void robot_spi_init(void);
 /* Blocking, bounded: CSN low, len bytes out of tx (NULL: 0xFF) and in to rx (NULL: dropped), CSN
- * high.  ROBOT_SPI_OK, or ROBOT_SPI_TIMEOUT when a byte's wait ran out. */
+ * high; tx and rx may be the same buffer (a byte is sent before its answer is stored).
+ * ROBOT_SPI_OK, or ROBOT_SPI_TIMEOUT when a byte's wait ran out. */
 int8_t robot_spi_transfer(const uint8_t *tx, uint8_t *rx, uint8_t len);
 /* The radio's CE pin: 1 high, 0 low. */
 void robot_radio_ce(uint8_t on);

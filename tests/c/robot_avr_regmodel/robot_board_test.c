@@ -1041,6 +1041,11 @@ static void test_spi_transfer(void)
     CHECK(r == ROBOT_SPI_OK && spi->bytes == 8u && spi->sent[6] == 0xFFu && spi->sent[7] == 0xFFu,
           "NULL tx: %d, bytes %02X %02X", r, spi->sent[6], spi->sent[7]);
     CHECK(spi->csn_falls == 2u && spi->csn_rises == 2u, "a second frame: %lu falls", (unsigned long)spi->csn_falls);
+    memcpy(rx, tx, 6u);                             /* one buffer out and in */
+    r = robot_spi_transfer(rx, rx, 6u);
+    for (i = 0u; i < 6u; i++)
+        CHECK(r == ROBOT_SPI_OK && rx[i] == (uint8_t)(tx[i] ^ REGMODEL_SPI_ANSWER) && spi->sent[8u + i] == tx[i],
+              "tx = rx: byte %u sent %02X, read %02X", i, spi->sent[8u + i], rx[i]);
 }
 
 static void test_spi_stuck(void)

@@ -1198,6 +1198,11 @@ static void case_spi_transfer(void)
     CHECK(r == ROBOT_SPI_OK && regmodel.spi.bytes == 8u && regmodel.spi.sent[6] == 0xFFu && regmodel.spi.sent[7] == 0xFFu,
           "NULL tx: %d", r);
     CHECK(regmodel.spi.csn_falls == 2u && regmodel.spi.csn_rises == 2u, "a second frame: %u falls", regmodel.spi.csn_falls);
+    memcpy(rx, tx, 6u);                             /* one buffer out and in */
+    r = robot_spi_transfer(rx, rx, 6u);
+    for (i = 0u; i < 6u; i++)
+        CHECK(r == ROBOT_SPI_OK && rx[i] == (uint8_t)(tx[i] ^ REGMODEL_SPI_ANSWER) && regmodel.spi.sent[8u + i] == tx[i],
+              "tx = rx: byte %u sent 0x%02X, read 0x%02X", i, regmodel.spi.sent[8u + i], rx[i]);
 }
 
 static void case_spi_stuck(void)
