@@ -65,7 +65,8 @@ typedef struct {
 
 /* Wait (bounded, 100 ms) for the part after its power-on reset, configure and check every register,
  * flush both FIFOs, clear STATUS, power up (the PRX listens: CE high).  NRF24L01_OK or an error;
- * the counters start at zero. */
+ * the counters start at zero.  Takes 5 ms, 100 ms with no part: call it (after robot_spi_init)
+ * before the watchdog starts. */
 int8_t nrf24l01_init(const nrf24l01_config_t *config);
 /* PTX: queue one 32-byte payload and pulse CE (>= 10 us); the result comes from nrf24l01_poll_tx.
  * NRF24L01_ERR_STATE while a send is in flight. */
