@@ -173,7 +173,7 @@ int8_t nrf24l01_init(const nrf24l01_config_t *config)
         {REG_SETUP_AW, SETUP_AW_5},
         {REG_SETUP_RETR, (uint8_t)((config->retry_delay << 4) | config->retransmits)},
         {REG_RF_CH, config->channel},
-        {REG_RF_SETUP, (uint8_t)(rf_rate[config->rate % 3u] | (config->power << 1))},   /* % 3: read before the check */
+        {REG_RF_SETUP, (uint8_t)(rf_rate[config->rate % 3u] | (config->power << 1))},  /* % 3: read before the check */
         {REG_RX_PW_P0, NRF24L01_PAYLOAD},
     };
     static const uint8_t address_regs[2] = {REG_TX_ADDR, REG_RX_ADDR_P0};   /* the same: ACKs come on pipe 0 */
