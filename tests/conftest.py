@@ -7,6 +7,7 @@ that starts QEMU or simavr (itself or through the CLI) fails.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -98,6 +99,20 @@ class HiddenState:
     def step(self, state, y, refs, s_override=None):
         u, self._state, _ = self.inner.step(self._state, y, refs)
         return u, self._hide(), [self._external[1]() for _ in u]
+
+
+def require_tool(name: str) -> str:
+    """The path of a C tool (a compiler, objdump), or the test skipped when it is not installed."""
+    path = shutil.which(name)
+    if path is None:
+        pytest.skip(f"{name} is not installed")
+    return path
+
+
+def compile_c(args: list, cwd: Path | None = None) -> None:
+    """Run a compiler or linker command; it must succeed without a word on stderr."""
+    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=cwd, timeout=120)
+    assert done.returncode == 0 and not done.stderr.strip(), f"{' '.join(map(str, args))}\n{done.stderr[-3000:]}"
 
 
 EMULATORS = ("qemu-system-arm", "qemu-system-avr", "simavr")

@@ -10,7 +10,6 @@ mutations below).
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import pytest
 
 from codegen.compiler import CFLAGS
 
-from conftest import ROOT
+from conftest import ROOT, compile_c, require_tool
 
 APP = ROOT / "firmware" / "apps" / "patrol_robot"
 DRIVER = APP / "nrf24l01.c"
@@ -65,18 +64,6 @@ MUTATIONS = [
 ]
 
 
-def _tool(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        pytest.skip(f"{name} is not installed")
-    return path
-
-
-def _cc(args: list[str]) -> None:
-    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and not done.stderr.strip(), f"{' '.join(args)}\n{done.stderr}"
-
-
 @pytest.fixture(scope="module")
 def board_dir(tmp_path_factory) -> Path:
     """An empty robot_board.h: the driver uses no board constant (robot_hal.h includes it)."""
@@ -86,14 +73,14 @@ def board_dir(tmp_path_factory) -> Path:
 
 
 def _build(board_dir: Path, driver: Path, exe: Path) -> Path:
-    _cc([*HOST, *CFLAGS, f"-I{APP}", f"-I{board_dir}", f"-I{ROOT / 'firmware' / 'core'}", str(HARNESS), str(driver),
+    compile_c([*HOST, *CFLAGS, f"-I{APP}", f"-I{board_dir}", f"-I{ROOT / 'firmware' / 'core'}", str(HARNESS), str(driver),
          "-o", str(exe)])
     return exe
 
 
 @pytest.fixture(scope="module")
 def nrf_test(board_dir, tmp_path_factory):
-    _tool("gcc")
+    require_tool("gcc")
     return _build(board_dir, DRIVER, tmp_path_factory.mktemp("nrf") / "nrf24l01_test")
 
 
@@ -128,6 +115,6 @@ def test_a_broken_driver_fails(board_dir, tmp_path, what, old, new, test):
 def test_cross_build_strict(tmp_path, target):
     """The driver compiles for each board's MCU with the strict flags, no warning."""
     cmd, board = TARGETS[target]
-    _tool(cmd[0])
-    _cc([*cmd, *CFLAGS, f"-I{APP}", f"-I{board}", f"-I{ROOT / 'firmware' / 'core'}", "-c", str(DRIVER),
+    require_tool(cmd[0])
+    compile_c([*cmd, *CFLAGS, f"-I{APP}", f"-I{board}", f"-I{ROOT / 'firmware' / 'core'}", "-c", str(DRIVER),
          "-o", str(tmp_path / "nrf24l01.o")])

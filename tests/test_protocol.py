@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import random
 import re
-import shutil
 import struct
 import subprocess
 from pathlib import Path
@@ -20,6 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hil import protocol as P
+
+from conftest import compile_c, require_tool
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "firmware" / "core"
@@ -271,18 +272,6 @@ def test_invalid_vector_python(v):
 
 # ---- C codec ------------------------------------------------------------------------
 
-def _compiler(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        pytest.skip(f"{name} is not installed")
-    return path
-
-
-def _cc(args: list[str], cwd: Path) -> None:
-    r = subprocess.run(args, capture_output=True, text=True, cwd=cwd, timeout=120)
-    assert r.returncode == 0 and not r.stderr.strip(), f"{' '.join(args)}\n{r.stderr}"
-
-
 @pytest.fixture(scope="session")
 def harness_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("protocol_harness")
@@ -290,18 +279,18 @@ def harness_dir(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def harness(harness_dir):
-    gcc = _compiler("gcc")
+    gcc = require_tool("gcc")
     exe = harness_dir / "harness"
-    _cc([gcc, *STRICT, "-O2", f"-I{CORE}", str(HARNESS_SRC), str(CORE / "it3_protocol.c"), "-o", str(exe)],
+    compile_c([gcc, *STRICT, "-O2", f"-I{CORE}", str(HARNESS_SRC), str(CORE / "it3_protocol.c"), "-o", str(exe)],
         harness_dir)
     return exe
 
 
 @pytest.fixture(scope="session")
 def harness_asan(harness_dir):
-    gcc = _compiler("gcc")
+    gcc = require_tool("gcc")
     exe = harness_dir / "harness_asan"
-    _cc([gcc, *STRICT, "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+    compile_c([gcc, *STRICT, "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
          "-fno-sanitize-recover=all", f"-I{CORE}", str(HARNESS_SRC), str(CORE / "it3_protocol.c"),
          "-o", str(exe)], harness_dir)
     return exe
@@ -450,27 +439,27 @@ def test_c_fuzz_under_asan_ubsan(harness_asan):
     ("avr-gcc", ["-mmcu=atmega328p"]),
 ])
 def test_cross_compile_warning_free(cc, target, tmp_path):
-    path = _compiler(cc)
-    _cc([path, *target, "-Os", *STRICT, "-c", str(CORE / "it3_protocol.c"), "-o", str(tmp_path / "p.o")], tmp_path)
+    path = require_tool(cc)
+    compile_c([path, *target, "-Os", *STRICT, "-c", str(CORE / "it3_protocol.c"), "-o", str(tmp_path / "p.o")], tmp_path)
 
 
 def test_avr_ram_footprint(tmp_path):
-    cc = _compiler("avr-gcc")
-    nm = _compiler("avr-nm")
+    cc = require_tool("avr-gcc")
+    nm = require_tool("avr-nm")
     probe = tmp_path / "probe.c"
     probe.write_text('#include "it3_protocol.h"\n'
                      "char size_rx[sizeof(it3p_rx_t)];\nchar size_frame[sizeof(it3p_frame_t)];\n")
     obj = tmp_path / "probe.o"
-    _cc([cc, "-mmcu=atmega328p", "-Os", *STRICT, f"-I{CORE}", "-c", str(probe), "-o", str(obj)], tmp_path)
+    compile_c([cc, "-mmcu=atmega328p", "-Os", *STRICT, f"-I{CORE}", "-c", str(probe), "-o", str(obj)], tmp_path)
     r = subprocess.run([nm, "-S", str(obj)], capture_output=True, text=True, check=True)
     sizes = {parts[-1]: int(parts[1], 16) for parts in (line.split() for line in r.stdout.splitlines())
              if len(parts) == 4}
     assert sizes["size_rx"] == 224          # 208 buffer + n + discarding + synced + 6 counters, no padding on AVR
     assert sizes["size_frame"] == 205       # type + seq + len + 200 payload
     # the codec itself uses no static RAM (no tables in .data/.bss)
-    size = _compiler("avr-size")
+    size = require_tool("avr-size")
     obj2 = tmp_path / "p.o"
-    _cc([cc, "-mmcu=atmega328p", "-Os", *STRICT, "-c", str(CORE / "it3_protocol.c"), "-o", str(obj2)], tmp_path)
+    compile_c([cc, "-mmcu=atmega328p", "-Os", *STRICT, "-c", str(CORE / "it3_protocol.c"), "-o", str(obj2)], tmp_path)
     r = subprocess.run([size, str(obj2)], capture_output=True, text=True, check=True)
     text, data, bss = map(int, r.stdout.splitlines()[1].split()[:3])
     assert data == 0 and bss == 0 and text < 4096

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import shutil
 import struct
 import subprocess
 from pathlib import Path
@@ -20,6 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hil import radio as R
+
+from conftest import compile_c, require_tool
 from hil.protocol import AckStatus, crc16
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -215,25 +216,13 @@ def test_python_decoder_on_random_payloads(payload):
 
 # ---- C codec -------------------------------------------------------------------------------
 
-def _compiler(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        pytest.skip(f"{name} is not installed")
-    return path
-
-
-def _cc(args: list[str], cwd: Path) -> None:
-    r = subprocess.run(args, capture_output=True, text=True, cwd=cwd, timeout=120)
-    assert r.returncode == 0 and not r.stderr.strip(), f"{' '.join(args)}\n{r.stderr}"
-
-
 @pytest.fixture(scope="session")
 def harness(tmp_path_factory):
     """The harness with the C codec, built with the strict flags and address/undefined sanitizers."""
-    gcc = _compiler("gcc")
+    gcc = require_tool("gcc")
     d = tmp_path_factory.mktemp("radio_harness")
     exe = d / "harness"
-    _cc([gcc, *STRICT, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{CORE}",
+    compile_c([gcc, *STRICT, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", f"-I{CORE}",
          str(HARNESS_SRC), str(CORE / "it3_radio.c"), str(CORE / "it3_protocol.c"), "-o", str(exe)], d)
     return exe
 
@@ -340,10 +329,10 @@ def test_c_and_python_decoders_agree_on_random_payloads(harness, payloads):
     ("avr-gcc", ["-mmcu=atmega328p"]),
 ])
 def test_cross_compile_warning_free_no_static_ram(cc, target, tmp_path):
-    path = _compiler(cc)
+    path = require_tool(cc)
     obj = tmp_path / "radio.o"
-    _cc([path, *target, "-Os", *STRICT, f"-I{CORE}", "-c", str(CORE / "it3_radio.c"), "-o", str(obj)], tmp_path)
-    size = _compiler(cc.replace("gcc", "size"))
+    compile_c([path, *target, "-Os", *STRICT, f"-I{CORE}", "-c", str(CORE / "it3_radio.c"), "-o", str(obj)], tmp_path)
+    size = require_tool(cc.replace("gcc", "size"))
     r = subprocess.run([size, str(obj)], capture_output=True, text=True, check=True)
     text, data, bss = map(int, r.stdout.splitlines()[1].split()[:3])
     assert data == 0 and bss == 0 and text < 2048

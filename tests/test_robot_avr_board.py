@@ -12,7 +12,6 @@ each test fails on a board file broken where it looks (the mutations below).
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import pytest
 
 from codegen.compiler import CFLAGS
 
-from conftest import ROOT
+from conftest import ROOT, compile_c, require_tool
 
 BOARD_DIR = ROOT / "firmware" / "apps" / "patrol_robot" / "boards" / "atmega328p"
 BOARD = BOARD_DIR / "robot_board_atmega328p.c"
@@ -132,18 +131,6 @@ MUTATIONS = [
 ]
 
 
-def _tool(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        pytest.skip(f"{name} is not installed")
-    return path
-
-
-def _cc(args: list[str]) -> None:
-    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and not done.stderr.strip(), f"{' '.join(args)}\n{done.stderr}"
-
-
 def _run(exe: Path, *names: str) -> subprocess.CompletedProcess:
     return subprocess.run([str(exe), *names], capture_output=True, text=True, timeout=120)
 
@@ -151,12 +138,12 @@ def _run(exe: Path, *names: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def model_objects(tmp_path_factory):
     """The register model and the test driver, compiled once (strict flags, UBSan)."""
-    _tool("gcc")
+    require_tool("gcc")
     out = tmp_path_factory.mktemp("robot_avr_regmodel")
     objects = []
     for source in (MODEL / "regmodel.c", MODEL / "robot_board_test.c"):
         obj = out / f"{source.stem}.o"
-        _cc([*HOST, *CFLAGS, *INCLUDES, "-c", str(source), "-o", str(obj)])
+        compile_c([*HOST, *CFLAGS, *INCLUDES, "-c", str(source), "-o", str(obj)])
         objects.append(obj)
     return out, objects
 
@@ -164,8 +151,8 @@ def model_objects(tmp_path_factory):
 def _build(model_objects, board_source: Path, name: str) -> Path:
     out, objects = model_objects
     obj, exe = out / f"{name}-board.o", out / name
-    _cc([*HOST, *CFLAGS, *INCLUDES, "-c", str(board_source), "-o", str(obj)])
-    _cc([*HOST, str(obj), *map(str, objects), "-o", str(exe)])
+    compile_c([*HOST, *CFLAGS, *INCLUDES, "-c", str(board_source), "-o", str(obj)])
+    compile_c([*HOST, str(obj), *map(str, objects), "-o", str(exe)])
     return exe
 
 
@@ -207,9 +194,9 @@ def test_a_broken_board_fails(model_objects, tmp_path, what, old, new, test):
 def test_avr_build_strict(tmp_path):
     """avr-gcc -Os with the strict flags, no warning; the interrupts call nothing (no registers saved for a call);
     the reset flags are saved from .init3 into .noinit (avr-libc clears .bss after .init3)."""
-    cc, objdump = _tool("avr-gcc"), _tool("avr-objdump")
+    cc, objdump = require_tool("avr-gcc"), require_tool("avr-objdump")
     obj = tmp_path / "robot_board.o"
-    _cc([cc, *AVR[1:], *CFLAGS, *INCLUDES[1:], "-c", str(BOARD), "-o", str(obj)])
+    compile_c([cc, *AVR[1:], *CFLAGS, *INCLUDES[1:], "-c", str(BOARD), "-o", str(obj)])
     listing = subprocess.run([objdump, "-d", str(obj)], capture_output=True, text=True, check=True).stdout
     bodies = dict(re.findall(r"<(__vector_\d+)>:\n(.*?)(?:\n\n|\Z)", listing, re.S))
     # TIMER1_COMPA 11, TIMER1_COMPB 12, USART_UDRE 19, ADC 21, TWI 24
@@ -241,7 +228,7 @@ def _meaning(value: str) -> int | tuple[str, int] | None:
 
 def test_stand_in_headers_match_avr_libc(tmp_path):
     """Each register, bit, status code and timeout of the stand-in headers has avr-libc's value (ATmega328P)."""
-    cc = _tool("avr-gcc")
+    cc = require_tool("avr-gcc")
     probe = tmp_path / "probe.c"
     probe.write_text("#include <avr/io.h>\n#include <avr/wdt.h>\n#include <util/twi.h>\n")
     real = _defines(subprocess.run([cc, "-mmcu=atmega328p", "-dM", "-E", str(probe)], capture_output=True,

@@ -26,7 +26,7 @@ import pytest
 from codegen.compiler import CFLAGS
 from hil import emulators
 
-from conftest import ROOT
+from conftest import ROOT, compile_c
 
 APP = ROOT / "firmware" / "apps" / "patrol_robot"
 HARNESS = ROOT / "tests" / "c" / "robot_drivers_test.c"
@@ -52,11 +52,6 @@ def board_dir(tmp_path_factory) -> Path:
     return d
 
 
-def _compile(cmd: list[str]) -> None:
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, f"{' '.join(cmd)}\n{proc.stderr[-3000:]}"
-
-
 def _sources() -> list[str]:
     return [str(HARNESS), *(str(APP / f"{name}.c") for name in DRIVERS)]
 
@@ -64,7 +59,7 @@ def _sources() -> list[str]:
 @pytest.fixture(scope="module")
 def harness(board_dir, tmp_path_factory) -> Path:
     exe = tmp_path_factory.mktemp("robot-drivers") / "robot_drivers_test"
-    _compile(["gcc", *CFLAGS, "-O1", *UBSAN, f"-I{APP}", f"-I{board_dir}", *_sources(), "-o", str(exe)])
+    compile_c(["gcc", *CFLAGS, "-O1", *UBSAN, f"-I{APP}", f"-I{board_dir}", *_sources(), "-o", str(exe)])
     return exe
 
 
@@ -92,7 +87,7 @@ def ints(replies: list[list[str]]) -> np.ndarray:
 @pytest.mark.parametrize("target", sorted(TARGETS))
 def test_every_driver_compiles_with_the_strict_flags(target, board_dir, tmp_path):
     for name in DRIVERS:
-        _compile([*TARGETS[target], *CFLAGS, f"-I{APP}", f"-I{board_dir}", "-c", str(APP / f"{name}.c"),
+        compile_c([*TARGETS[target], *CFLAGS, f"-I{APP}", f"-I{board_dir}", "-c", str(APP / f"{name}.c"),
                   "-o", str(tmp_path / f"{name}.o")])
 
 
@@ -101,7 +96,7 @@ def test_avr_drivers_call_no_signed_16bit_libgcc_product(board_dir, tmp_path):
     (docs/fixed-point.md, "Products"): the drivers form signed products from unsigned ones."""
     for name in DRIVERS:
         obj = tmp_path / f"{name}.o"
-        _compile([*TARGETS["avr"], *CFLAGS, f"-I{APP}", f"-I{board_dir}", "-c", str(APP / f"{name}.c"),
+        compile_c([*TARGETS["avr"], *CFLAGS, f"-I{APP}", f"-I{board_dir}", "-c", str(APP / f"{name}.c"),
                   "-o", str(obj)])
         undefined = subprocess.run(["avr-nm", "-u", str(obj)], capture_output=True, text=True,
                                    check=True).stdout.split()
@@ -577,7 +572,7 @@ def bench_lines(text: str) -> tuple[list[str], dict[str, list[int]]]:
 @pytest.mark.emulator
 def test_avr_computes_the_host_results_within_the_cycle_budget(harness, board_dir, tmp_path):
     elf = tmp_path / "robot_drivers_test.elf"
-    _compile([*TARGETS["avr"], *CFLAGS, f"-I{APP}", f"-I{board_dir}", *_sources(), "-o", str(elf)])
+    compile_c([*TARGETS["avr"], *CFLAGS, f"-I{APP}", f"-I{board_dir}", *_sources(), "-o", str(elf)])
     text = emulators.run_simavr(elf, timeout_s=60)
     assert "DONE" in ANSI.sub("", text), text[-500:]
     avr_results, cycles = bench_lines(text)

@@ -18,6 +18,8 @@ import pytest
 
 from codegen.compiler import CFLAGS
 
+from conftest import compile_c
+
 ROOT = Path(__file__).resolve().parents[1]
 APP = ROOT / "firmware" / "apps" / "patrol_robot"
 BOARD_DIR = APP / "boards" / "stm32f1"
@@ -125,17 +127,12 @@ def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
     return subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
 
 
-def _compile(cmd: list[str]) -> None:
-    done = _run(cmd)
-    assert done.returncode == 0 and not done.stderr, f"{' '.join(map(str, cmd))}\n{done.stderr}"
-
-
 def _link_test(build: Path, board_src: Path, out: Path) -> Path:
     """board_test with the given board file (the model and the driver compiled once, in build)."""
     board_obj = out / "robot_board_stm32f1.o"
-    _compile([*HOST, "-c", board_src, "-o", board_obj])
+    compile_c([*HOST, "-c", board_src, "-o", board_obj])
     exe = out / "board_test"
-    _compile([*HOST, build / "regmodel.o", build / "board_test.o", board_obj, "-o", exe])
+    compile_c([*HOST, build / "regmodel.o", build / "board_test.o", board_obj, "-o", exe])
     return exe
 
 
@@ -143,7 +140,7 @@ def _link_test(build: Path, board_src: Path, out: Path) -> Path:
 def build(tmp_path_factory):
     out = tmp_path_factory.mktemp("robot_stm32")
     for src in ("regmodel", "board_test"):
-        _compile([*HOST, "-c", MODEL_DIR / f"{src}.c", "-o", out / f"{src}.o"])
+        compile_c([*HOST, "-c", MODEL_DIR / f"{src}.c", "-o", out / f"{src}.o"])
     return out
 
 
@@ -183,7 +180,7 @@ def test_defect_fails_its_case(build, tmp_path, case, text, defect):
 
 def test_board_compiles_for_cortex_m3(tmp_path):
     """The board file itself under the project's strict flags for the STM32F1 (no warning)."""
-    _compile([*ARM, *INCLUDES, "-c", BOARD_SRC, "-o", tmp_path / "robot_board_stm32f1.o"])
+    compile_c([*ARM, *INCLUDES, "-c", BOARD_SRC, "-o", tmp_path / "robot_board_stm32f1.o"])
 
 
 def _symbols(nm_out: str) -> dict[str, tuple[str, int]]:
@@ -198,7 +195,7 @@ def _symbols(nm_out: str) -> dict[str, tuple[str, int]]:
 def test_vector_table(tmp_path):
     """TIM2 (IRQ 28) and ADC1_2 (IRQ 18) are weak in the start-up and the board's handlers in an image."""
     startup = tmp_path / "startup.o"
-    _compile([*ARM, "-c", STM32_DIR / "startup_stm32f1.c", "-o", startup])
+    compile_c([*ARM, "-c", STM32_DIR / "startup_stm32f1.c", "-o", startup])
     weak = _symbols(_run(["arm-none-eabi-nm", startup]).stdout)
     for name in ("TIM2_IRQHandler", "ADC1_2_IRQHandler", "USART1_IRQHandler"):
         assert weak[name][0] == "W", f"{name} not a weak alias in startup_stm32f1.c"
@@ -208,13 +205,13 @@ def test_vector_table(tmp_path):
                     "int main(void)\n{\n    hal_init();\n    robot_stepper_init();\n    robot_adc_start(3u);\n"
                     "    for (;;) robot_watchdog_kick();\n}\n")
     elf = tmp_path / "image.elf"
-    _compile([*ARM, *INCLUDES, "-nostartfiles", "--specs=nano.specs", f"-T{STM32_DIR / 'stm32f1.ld'}",
+    compile_c([*ARM, *INCLUDES, "-nostartfiles", "--specs=nano.specs", f"-T{STM32_DIR / 'stm32f1.ld'}",
               "-Wl,--defsym=__it3_flash_size=64K", "-Wl,--defsym=__it3_ram_size=20K",
               "-Wl,--defsym=__it3_stack_min=1K", STM32_DIR / "startup_stm32f1.c", STM32_DIR / "hal_stm32f1.c",
               BOARD_SRC, main, "-o", elf])
     symbols = _symbols(_run(["arm-none-eabi-nm", elf]).stdout)
     table = tmp_path / "vectors.bin"
-    _compile(["arm-none-eabi-objcopy", "-O", "binary", "--only-section=.isr_vector", elf, table])
+    compile_c(["arm-none-eabi-objcopy", "-O", "binary", "--only-section=.isr_vector", elf, table])
     vectors = struct.unpack(f"<{len(table.read_bytes()) // 4}I", table.read_bytes())
     for irq, name in ((18, "ADC1_2_IRQHandler"), (28, "TIM2_IRQHandler"), (37, "USART1_IRQHandler")):
         kind, address = symbols[name]
