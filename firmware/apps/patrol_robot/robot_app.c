@@ -230,9 +230,11 @@ static void control(uint32_t k)
     const int32_t steps = steps_now();
     const int32_t odometry = g_odometry_origin_um + measure_odometry_y(&k_measure, steps);
     const int32_t ranged = measure_range_y(&k_measure, g_range.distance_um);
-    int32_t y = measure_update(&g_measure, &k_measure, g_range.distance_um, steps, g_imu.accel);
+    /* y as configured: odometry's and the rangefinder's are formed above for the lost-steps check */
+    const int32_t y = ROBOT_MEASUREMENT == MEASURE_ODOMETRY ? odometry
+                      : ROBOT_MEASUREMENT == MEASURE_RANGE ? ranged
+                      : measure_update(&g_measure, &k_measure, g_range.distance_um, steps, g_imu.accel);
     uint8_t j;
-    if (k_measure.mode == MEASURE_ODOMETRY) y += g_odometry_origin_um;
     g_gap_um += (odometry - ranged - g_gap_um) / (1L << GAP_SHIFT);
     safety_check(&g_safety, SAFETY_LOST_STEPS, g_gap_um > (int32_t)ROBOT_LOST_STEPS_UM ||
                                                g_gap_um < -(int32_t)ROBOT_LOST_STEPS_UM);
