@@ -87,9 +87,11 @@ static int32_t q_to_um(int32_t q, int8_t frac)
     return (int32_t)((q14 * 15625L) >> 8);           /* Q14 * 1e6 / 2^14 = * 15625 / 2^8 */
 }
 
-static int32_t steps_now(void)
+/* Both wheels' microsteps, summed: their mean in half microsteps (halving it here would round a
+ * one-step difference between the wheels away, a bias of up to half a microstep). */
+static int32_t steps_of_both(void)
 {
-    return (robot_stepper_position(0) + robot_stepper_position(1)) / 2;
+    return robot_stepper_position(0) + robot_stepper_position(1);
 }
 
 static void drive(const stepper_profile_t *p)
@@ -227,13 +229,13 @@ static void read_sensors(uint32_t k)
 static void control(uint32_t k)
 {
     int32_t r[ROBOT_REF_N];
-    const int32_t steps = steps_now();
-    const int32_t odometry = g_odometry_origin_um + measure_odometry_y(&k_measure, steps);
+    const int32_t both = steps_of_both();
+    const int32_t odometry = g_odometry_origin_um + measure_odometry_y(&k_measure, both) / 2;
     const int32_t ranged = measure_range_y(&k_measure, g_range.distance_um);
     /* y as configured: odometry's and the rangefinder's are formed above for the lost-steps check */
     const int32_t y = ROBOT_MEASUREMENT == MEASURE_ODOMETRY ? odometry
                       : ROBOT_MEASUREMENT == MEASURE_RANGE ? ranged
-                      : measure_update(&g_measure, &k_measure, g_range.distance_um, steps, g_imu.accel);
+                      : measure_update(&g_measure, &k_measure, g_range.distance_um, both / 2, g_imu.accel);
     uint8_t j;
     g_gap_um += (odometry - ranged - g_gap_um) / (1L << GAP_SHIFT);
     safety_check(&g_safety, SAFETY_LOST_STEPS, g_gap_um > (int32_t)ROBOT_LOST_STEPS_UM ||
