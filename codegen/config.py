@@ -34,6 +34,7 @@ from .fls import DEFAULT_SIGMA, IT3FLS
 from .plant_model import ChannelDynamics, PlantModel, PlantModelError, channel_dynamics
 from .plants import PLANT_MODELS, Disturbance, Noise, read_disturbance, read_noise
 from .profile import signal_names
+from .radio import RadioConfig, read_radio
 from .reference import ConstantReference, Reference, read_reference
 from .validate import (Table, as_given, at_least, boolean, c_name, choice, integer, is_real, key_field,
                        non_negative, number, positive, range_pair, read_fields, square_matrix, string, vector)
@@ -176,6 +177,7 @@ class Config:
     plant: PlantConfig | None          # None: no model (check, generate with --profile-from)
     raw: dict = field(repr=False, default_factory=dict)
     robot: RobotConfig | None = None   # [robot]: the patrol robot firmware (codegen/robot.py); None: no robot
+    radio: RadioConfig | None = None   # [radio]: the NRF24L01 link (codegen/radio.py); None: no radio
 
 
 # --------------------------------------------------------------------------
@@ -949,8 +951,10 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     robot = top.get("robot", lambda v, k: read_robot(v, k, plant), None)
     if robot is not None:
         check_periods(duration, robot.ts, "robot.ts")
+    radio = top.get("radio", read_radio, None)
     top.finish()
-    return Config(source=source, ts=ts, duration=duration, channels=channels, plant=plant, raw=data, robot=robot)
+    return Config(source=source, ts=ts, duration=duration, channels=channels, plant=plant, raw=data, robot=robot,
+                  radio=radio)
 
 
 def load_config(path: str | Path, overrides: list[str] = ()) -> Config:
