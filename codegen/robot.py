@@ -39,6 +39,7 @@ from scipy.interpolate import CubicSpline
 from .config import (ACCEL_RANGES_G, GRAVITY, GYRO_RANGES_DPS, IMU_AXES, MEASUREMENTS, ON_FAULT, Config,
                      RobotConfig, apply_overrides, check_periods, parse_config)
 from .errors import ConfigError, config_file
+from .radio import RadioConfig, radio_config_h
 from .qformat import I32_MAX, I32_MIN, q_literal
 from .reference import ConstantReference, SineReference, make_reference
 
@@ -525,8 +526,29 @@ def _robot_macros(robot: RobotConfig, channel: dict, order: int) -> list[tuple[s
     ]
 
 
-def _header(robot: RobotConfig, channel: dict, order: int, encoded: Encoded, end: int) -> str:
-    entries = _robot_macros(robot, channel, order) + [
+def _radio_macros(radio: RadioConfig | None, channel: dict) -> list[tuple[str, str, str] | str]:
+    """Whether the robot has its radio (radio_link.h), and where TELEM's adaptive quantities are in the
+    controller's state (layout.json: param_hi[offset] is int * 2^-frac)."""
+    accs = channel["accs"]
+    entries: list[tuple[str, str, str] | str] = [
+        "radio (radio_link.h; radio_config.h has the link)",
+        ("ROBOT_RADIO", "1u" if radio is not None else "0u",
+         "telemetry and commands over the NRF24L01" if radio is not None else "no [radio]: telemetry on the UART"),
+        ("ROBOT_START_ON_COMMAND", "1u" if radio is not None and radio.start == "command" else "0u",
+         "the run waits for START" if radio is not None and radio.start == "command" else "the run starts by itself"),
+        ("ROBOT_EHAT1_FRAC", _lit(channel["ehat_frac"][0]), "the observer's e1hat: state c0_ehat[0] * 2^-frac m"),
+    ]
+    for macro, name in (("THETA_A", "theta_a"), ("JA", "Ja"), ("DELTA", "delta")):
+        acc = accs.get(name)       # a design without it (e.g. no compensator): TELEM carries 0
+        entries += [(f"ROBOT_{macro}_COUNT", _lit(acc["count"] if acc else 0, True), f"{name}: param_hi[offset ..]"),
+                    (f"ROBOT_{macro}_OFFSET", _lit(acc["offset"] if acc else 0, True), ""),
+                    (f"ROBOT_{macro}_FRAC", _lit(acc["frac"] if acc else 0), "int * 2^-frac")]
+    return entries
+
+
+def _header(robot: RobotConfig, radio: RadioConfig | None, channel: dict, order: int, encoded: Encoded,
+            end: int) -> str:
+    entries = _robot_macros(robot, channel, order) + _radio_macros(radio, channel) + [
         f"on-board reference (reference.c): {encoded.kind}",
         ("ROBOT_REF_CONSTANT", "0u", ""),
         ("ROBOT_REF_SINE", "1u", ""),
@@ -588,8 +610,10 @@ def robot_files(config: Config, layout: dict) -> tuple[dict[str, str], dict]:
         **encoded.detail,
         "max_abs": np.max(np.abs(samples), axis=0).tolist(), "max_err": err.tolist(), "max_err_rel": rel.tolist(),
     }
-    files = {"robot_config.h": _header(robot, channel, order, encoded, end),
+    files = {"robot_config.h": _header(robot, config.radio, channel, order, encoded, end),
              "robot_tables.c": _tables(robot, encoded)}
+    if config.radio is not None:
+        files["radio_config.h"] = radio_config_h(config.radio)
     return files, report
 
 

@@ -40,11 +40,12 @@ from .fileio import atomic_write, write_json
 
 #: robot_status.faults bits (firmware/apps/patrol_robot/safety.h), by name
 FAULT_BITS = {"imu": 0x01, "range": 0x02, "lost_steps": 0x04, "obstacle": 0x08, "watchdog": 0x10,
-              "selftest": 0x20, "overflow": 0x40, "deadline": 0x80}
+              "selftest": 0x20, "overflow": 0x40, "deadline": 0x80, "radio": 0x100}
 #: the fault that each --fault kind must raise
 FAULT_OF_KIND = {"imu": "imu", "range": "range", "steps": "lost_steps", "obstacle": "obstacle",
                  "watchdog": "watchdog"}
-STATES = {0: "boot", 1: "running", 2: "stopping", 3: "stopped", 4: "done"}
+STATES = {0: "boot", 1: "running", 2: "stopping", 3: "stopped", 4: "done", 5: "ready"}
+READY, STOPPED, DONE = 5, 3, 4
 LOST_RATIO = 0.05            # rms_e_tail / rms_r beyond which a run without faults counts as lost
 
 
@@ -68,7 +69,7 @@ def _first(mask: np.ndarray, t: np.ndarray) -> float | None:
 def figures(trace: dict[str, np.ndarray], ts: float, microsteps: int, faults: tuple[tuple[str, float], ...]) -> dict:
     """robot.json's figures from the virtual robot's trace (one row per firmware period)."""
     t = trace["t"]
-    running = trace["period"] > 0
+    running = (trace["period"] > 0) & (trace["state"] != READY)     # from the run's start (START or boot)
     r = trace["r_um"] * 1e-6
     e = (trace["position_true"] - r)[running]
     measured = (trace["y_um"] * 1e-6 - r)[running]
@@ -77,7 +78,7 @@ def figures(trace: dict[str, np.ndarray], ts: float, microsteps: int, faults: tu
     tail = e[n - max(1, n // 4):] if n else e
     measured_tail = measured[n - max(1, n // 4):] if n else measured
     bits = int(np.bitwise_or.reduce(trace["faults"].astype(np.int64))) if t.size else 0
-    stopped = trace["state"] >= 3
+    stopped = (trace["state"] == STOPPED) | (trace["state"] == DONE)
     out = {
         "steps": int(trace["period"].max()) if t.size else 0,
         "deadline_misses": int(trace["misses"].max()) if t.size else 0,

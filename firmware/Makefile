@@ -59,6 +59,7 @@ POST_LINK :=
 GEN_OPT :=
 include $(BOARD_DIR)/board.mk
 APP_SRCS :=
+APP_CORE_SRCS :=
 APP_CFLAGS :=
 APP_LDFLAGS :=
 ifneq ($(APP),)
@@ -73,7 +74,7 @@ CFLAGS := $(WARN) -Os -g -ffunction-sections -fdata-sections $(ARCH_CFLAGS) \
 LDFLAGS := -Wl,--gc-sections -Wl,-Map=$(OUT_DIR)/fw.map $(ARCH_LDFLAGS) $(APP_LDFLAGS) $(EXTRA_LDFLAGS)
 
 # an application has its own main: the core contributes the protocol's framing only
-CORE_SRCS := $(if $(APP),,$(FW_DIR)/core/it3_firmware.c) $(FW_DIR)/core/it3_protocol.c
+CORE_SRCS := $(if $(APP),,$(FW_DIR)/core/it3_firmware.c) $(FW_DIR)/core/it3_protocol.c $(APP_CORE_SRCS)
 GEN_SRCS  := $(wildcard $(GEN_DIR)/*.c)
 EXTRA_SRCS_ABS := $(abspath $(EXTRA_SRCS))
 

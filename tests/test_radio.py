@@ -69,8 +69,12 @@ def test_constants_mirror_the_header():
 
 
 def test_every_robot_fault_fits_the_u8_faults_field():
-    bits = [int(v, 16) for v in re.findall(r"#define ROBOT_FAULT_\w+ +0x([0-9A-Fa-f]+)u", SAFETY_H.read_text())]
-    assert len(bits) >= 8 and all(0 < b <= R.TELEM_FAULTS_MAX for b in bits)
+    """Every fault the radio can report fits TELEM's u8; ROBOT_FAULT_RADIO (no radio at boot) never goes
+    over the air and is the only bit above it."""
+    faults = dict(re.findall(r"#define ROBOT_FAULT_(\w+) +0x([0-9A-Fa-f]+)u", SAFETY_H.read_text()))
+    bits = {name: int(v, 16) for name, v in faults.items()}
+    assert bits.pop("RADIO") > R.TELEM_FAULTS_MAX
+    assert len(bits) >= 8 and all(0 < b <= R.TELEM_FAULTS_MAX for b in bits.values())
 
 
 def test_the_longest_bodies_fit():

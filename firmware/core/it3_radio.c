@@ -20,22 +20,9 @@ static uint16_t sat_i16(int32_t v)     /* saturated to int16, as its two's compl
     return (uint16_t)(v & 0xFFFF);
 }
 
-static int32_t get_i16(const uint8_t *p)
-{
-    uint16_t u = it3p_get_u16(p);
-    return u >= 0x8000u ? (int32_t)u - 65536 : (int32_t)u;
-}
-
 static uint16_t sat_u16(uint32_t v)
 {
     return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v;
-}
-
-static int32_t get_i32(const uint8_t *p)
-{
-    uint32_t u = it3p_get_u32(p);
-    /* two's complement back to int32 without an implementation-defined conversion */
-    return u >= 0x80000000u ? -(int32_t)(~u) - 1 : (int32_t)u;
 }
 
 /* Body bytes each type uses (PARAM_WRITE/PARAM_DATA: 3 + len); -1 for an unknown type. */
@@ -67,6 +54,20 @@ static void encode_telem(const it3rp_telem_t *t, uint8_t *b)
     b[TELEM_MISSES] = (uint8_t)(t->misses > IT3RP_TELEM_MISSES_MAX ? IT3RP_TELEM_MISSES_MAX : t->misses);
 }
 
+#ifndef IT3RP_ROBOT_SIDE
+static int32_t get_i16(const uint8_t *p)
+{
+    uint16_t u = it3p_get_u16(p);
+    return u >= 0x8000u ? (int32_t)u - 65536 : (int32_t)u;
+}
+
+static int32_t get_i32(const uint8_t *p)
+{
+    uint32_t u = it3p_get_u32(p);
+    /* two's complement back to int32 without an implementation-defined conversion */
+    return u >= 0x80000000u ? -(int32_t)(~u) - 1 : (int32_t)u;
+}
+
 static void decode_telem(const uint8_t *b, it3rp_telem_t *t)
 {
     t->period = it3p_get_u32(&b[TELEM_PERIOD]);
@@ -81,18 +82,31 @@ static void decode_telem(const uint8_t *b, it3rp_telem_t *t)
     t->faults = b[TELEM_FAULTS];
     t->misses = b[TELEM_MISSES];
 }
+#endif
+
+/* A robot-side build (IT3RP_ROBOT_SIDE, the robot's flash) encodes only what the robot sends (TELEM,
+ * ACK, PARAM_DATA) and decodes only the commands; the others are IT3RP_ERR_TYPE there. */
+#ifdef IT3RP_ROBOT_SIDE
+#define ROBOT_SENDS(type) ((type) == IT3RP_TELEM || (type) == IT3RP_ACK || (type) == IT3RP_PARAM_DATA)
+#define SIDE_ENCODES(type) ROBOT_SENDS(type)
+#define SIDE_DECODES(type) (!ROBOT_SENDS(type))
+#else
+#define SIDE_ENCODES(type) 1
+#define SIDE_DECODES(type) 1
+#endif
 
 int it3rp_encode(const it3rp_msg_t *m, uint8_t out[IT3RP_PAYLOAD_BYTES])
 {
     uint8_t *b = BODY(out);
     uint8_t i;
     int used = body_bytes(m->type, 0u);
-    if (used < 0) return IT3RP_ERR_TYPE;
+    if (used < 0 || !SIDE_ENCODES(m->type)) return IT3RP_ERR_TYPE;
     for (i = 0; i < IT3RP_PAYLOAD_BYTES; i++) out[i] = 0u;
     out[0] = (uint8_t)IT3RP_VERSION;
     out[1] = m->type;
     it3p_put_u16(&out[2], m->seq);
     switch (m->type) {
+#ifndef IT3RP_ROBOT_SIDE
     case IT3RP_SET_AMPLITUDE:
         if (m->body.amplitude_q16 > IT3RP_AMPLITUDE_MAX_Q16) return IT3RP_ERR_VALUE;
         it3p_put_u32(b, m->body.amplitude_q16);
@@ -102,6 +116,7 @@ int it3rp_encode(const it3rp_msg_t *m, uint8_t out[IT3RP_PAYLOAD_BYTES])
         it3p_put_u16(b, m->body.param.offset);
         b[2] = m->body.param.len;
         break;
+#endif
     case IT3RP_PARAM_WRITE: case IT3RP_PARAM_DATA:
         if (m->body.param.len > IT3RP_PARAM_CHUNK_MAX) return IT3RP_ERR_BODY;
         it3p_put_u16(b, m->body.param.offset);
@@ -138,7 +153,7 @@ int it3rp_decode(const uint8_t *p, size_t n, it3rp_msg_t *m)
         if (p[1] == IT3RP_PARAM_READ && len == 0u) return IT3RP_ERR_BODY;
     }
     used = body_bytes(p[1], p[1] == IT3RP_PARAM_READ ? 0u : len);
-    if (used < 0) return IT3RP_ERR_TYPE;
+    if (used < 0 || !SIDE_DECODES(p[1])) return IT3RP_ERR_TYPE;
     for (i = (uint8_t)used; i < IT3RP_BODY_BYTES; i++)       /* one encoding per message */
         if (b[i] != 0u) return IT3RP_ERR_BODY;
     m->type = p[1];
@@ -154,6 +169,7 @@ int it3rp_decode(const uint8_t *p, size_t n, it3rp_msg_t *m)
         for (i = 0; i < IT3RP_PARAM_CHUNK_MAX; i++)
             m->body.param.data[i] = (m->type != IT3RP_PARAM_READ && i < len) ? b[3u + i] : 0u;
         break;
+#ifndef IT3RP_ROBOT_SIDE
     case IT3RP_ACK:
         m->body.ack.acked_type = b[0];
         m->body.ack.acked_seq = it3p_get_u16(&b[1]);
@@ -162,6 +178,7 @@ int it3rp_decode(const uint8_t *p, size_t n, it3rp_msg_t *m)
     case IT3RP_TELEM:
         decode_telem(b, &m->body.telem);
         break;
+#endif
     default:
         break;
     }

@@ -8,12 +8,18 @@ ifeq ($(wildcard $(GEN_DIR)/robot_config.h),)
 $(error APP=$(APP): no robot_config.h in GEN=$(GEN) (it3gen build --app patrol-robot generates it))
 endif
 APP_SRCS := $(addprefix $(APP_DIR)/,robot_app.c safety.c telemetry.c stepper_profile.c mpu6050.c sharp.c \
-              measure.c reference.c nrf24l01.c) \
+              measure.c reference.c) \
             $(wildcard $(APP_DIR)/boards/$(TARGET)/*.c)
+# with [radio] (GEN has radio_config.h): telemetry and commands over the NRF24L01 (docs/radio.md)
+ifneq ($(wildcard $(GEN_DIR)/radio_config.h),)
+APP_SRCS += $(addprefix $(APP_DIR)/,radio_link.c nrf24l01.c)
+APP_CORE_SRCS := $(FW_DIR)/core/it3_radio.c
+APP_CFLAGS += -DIT3RP_ROBOT_SIDE        # the payload codec's robot half (it3_radio.c): flash
+endif
 # On the ATmega328P the fast controller (products inlined: half the cycles of the small one) and the
 # reference table fit the flash only with link-time optimisation (about 2 KB less code); the fat
 # objects keep -fstack-usage's frames for the stack check.
 ifeq ($(TARGET),atmega328p)
-APP_CFLAGS  := -flto -ffat-lto-objects
-APP_LDFLAGS := -flto -Os
+APP_CFLAGS  += -flto -ffat-lto-objects
+APP_LDFLAGS += -flto -Os
 endif

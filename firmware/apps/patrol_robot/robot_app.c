@@ -10,8 +10,11 @@
  *   3. the generated controller's step (IT3_STEP);
  *   4. u -> acceleration -> velocity -> step rate (stepper_profile.h) -> the step timer;
  *   5. the fault checks (safety.h); a fault ends the run in a controlled stop;
- *   6. robot_status for the trace, and a TELEM frame every ROBOT_TELEMETRY_EVERY periods.
- * No host is needed: the run starts by itself and ends when the reference ends.
+ *   6. robot_status for the trace, and a TELEM frame every ROBOT_TELEMETRY_EVERY periods: on the
+ *      UART, or with [radio] over the NRF24L01, which also brings the laptop's commands
+ *      (radio_link.h; robot_command below).
+ * No host is needed: the run starts by itself (or, with [radio] start = "command", on START) and
+ * ends when the reference ends.
  */
 #include <stdint.h>
 
@@ -26,6 +29,11 @@
 #include "sharp.h"
 #include "stepper_profile.h"
 #include "telemetry.h"
+#if ROBOT_RADIO
+#include "it3_protocol.h"
+#include "nrf24l01.h"
+#include "radio_link.h"
+#endif
 
 #if ROBOT_TELEMETRY_EVERY % 2 != 0
 #error "ROBOT_TELEMETRY_EVERY must be even: the obstacle rangefinder has the odd periods"
@@ -36,6 +44,7 @@
 #define ADC_WAIT_MS 20u           /* the self-test's bound on the first conversions */
 #define IMU_EVERY (ROBOT_MEASUREMENT == MEASURE_FUSED ? 1u : 4u)   /* periods between IMU bursts */
 #define GAP_SHIFT 5u              /* the lost-steps check low-passes odometry - rangefinder over 2^5 periods */
+#define AMPLITUDE_ONE 0x10000L    /* SET_AMPLITUDE's scale 1.0 (Q16) */
 
 /* ---- configuration from robot_config.h -------------------------------------------- */
 
@@ -75,7 +84,11 @@ static mpu6050_sample_t g_imu;
 static int32_t g_odometry_origin_um;  /* the rangefinder's y at boot: odometry counts from there */
 static int32_t g_gap_um;              /* odometry y - rangefinder y, low-passed (the rangefinder's noise) */
 static uint32_t g_overflows;
-static uint16_t g_telem_seq;
+static uint32_t g_run_start;          /* the period the run started in: the reference's period 0 */
+static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_AMPLITUDE) */
+#if ROBOT_RADIO
+static uint8_t g_staged[IT3_EXPORT_BYTES];        /* PARAM_WRITE's bytes, applied by PARAM_COMMIT */
+#endif
 
 /* ---- helpers ----------------------------------------------------------------------- */
 
@@ -109,6 +122,123 @@ static void stop_drivers(void)
     robot_stepper_enable(0u);
 }
 
+/* r * a / 2^16 for a in Q16 (0 .. 4.0), in 32-bit products: r = rh 2^16 + rl, a = ah 2^16 + al. */
+static int32_t scaled(int32_t r, int32_t a)
+{
+    const int32_t rh = r >> 16, ah = a >> 16;
+    const uint32_t rl = (uint32_t)r & 0xFFFFu, al = (uint32_t)a & 0xFFFFu;
+    return rh * a + (int32_t)rl * ah + (int32_t)((rl * al) >> 16);
+}
+
+static void start_run(uint32_t first_period)
+{
+    g_run_start = first_period;
+    robot_status.state = ROBOT_STATE_RUNNING;
+    (void)mpu6050_start_burst(g_imu_raw);
+}
+
+#if ROBOT_RADIO
+/* A controller number (frac fractional bits) in Q8, saturated to 0 .. 0xFFFF (TELEM's unsigned fields). */
+static uint32_t q8_of(int32_t q, int8_t frac)
+{
+    const int32_t m = q < 0 ? -q : q;
+    const int32_t v = frac >= 8 ? m >> (frac - 8) : m << (8 - frac);
+    return v > 0xFFFF ? 0xFFFFu : (uint32_t)v;
+}
+
+/* The radio slot of an even period: the commands, then the answer or (telemetry periods) TELEM. */
+static void radio_slot(uint8_t with_telemetry)
+{
+    it3rp_telem_t t;
+    uint32_t theta_max = 0u;
+    uint8_t i;
+    if (!with_telemetry) {
+        radio_link_slot(0);
+        return;
+    }
+    for (i = 0; i < ROBOT_THETA_A_COUNT; i++) {
+        uint32_t v = q8_of(g_ctl.param_hi[ROBOT_THETA_A_OFFSET + i], ROBOT_THETA_A_FRAC);
+        if (v > theta_max) theta_max = v;
+    }
+    t.period = robot_status.period;
+    t.r_um = robot_status.r_um;
+    t.y_um = robot_status.y_um;
+    t.u_mN = robot_status.u_mN;
+    t.e1hat_um = q_to_um(g_ctl.c0_ehat[0], ROBOT_EHAT1_FRAC);
+    t.theta_a_max_q8 = theta_max;
+    t.ja_hat_q8 = ROBOT_JA_COUNT ? q8_of(g_ctl.param_hi[ROBOT_JA_OFFSET], ROBOT_JA_FRAC) : 0u;
+    t.delta_hat_q8 = ROBOT_DELTA_COUNT ? q8_of(g_ctl.param_hi[ROBOT_DELTA_OFFSET], ROBOT_DELTA_FRAC) : 0u;
+    t.rate = robot_status.rate;
+    t.faults = (uint16_t)(robot_status.faults & IT3RP_TELEM_FAULTS_MAX);
+    t.misses = robot_status.misses;
+    radio_link_slot(&t);
+}
+
+/* The ACK status of an import's return code: which check refused the image. */
+static uint8_t import_status(int rc)
+{
+    if (rc == 0) return IT3P_ACK_OK;
+    if (rc == -2) return IT3P_ACK_BAD_HEADER;
+    if (rc == -3) return IT3P_ACK_BAD_CRC;
+    if (rc == -4) return IT3P_ACK_OUT_OF_RANGE;
+    return IT3P_ACK_IMPORT_FAILED;
+}
+
+/* The laptop's commands (docs/radio.md).  START and SET_AMPLITUDE only while READY; the learned
+ * parameters are read and written only while the controller is not running (between runs: a read
+ * of a moving image would not match its checksum). */
+void robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
+{
+    const uint8_t state = robot_status.state;
+    const uint8_t idle = state != ROBOT_STATE_RUNNING && state != ROBOT_STATE_STOPPING;
+    const it3rp_param_t *p = &c->body.param;
+    uint8_t status = IT3P_ACK_OK, i;
+    switch (c->type) {
+    case IT3RP_START:
+        if (state == ROBOT_STATE_READY) start_run(robot_status.period + 1u);
+        else status = IT3P_ACK_BAD_STATE;
+        break;
+    case IT3RP_STOP:
+        /* the controlled stop; from READY, at rest, it ends (DONE) in the next period */
+        if (state == ROBOT_STATE_RUNNING || state == ROBOT_STATE_READY) robot_status.state = ROBOT_STATE_STOPPING;
+        else status = IT3P_ACK_BAD_STATE;
+        break;
+    case IT3RP_SET_AMPLITUDE:
+        if (state == ROBOT_STATE_READY) g_amplitude_q16 = (int32_t)c->body.amplitude_q16;
+        else status = IT3P_ACK_BAD_STATE;
+        break;
+    case IT3RP_PARAM_READ:
+    case IT3RP_PARAM_WRITE:
+        if (!idle) {
+            status = IT3P_ACK_BAD_STATE;
+        } else if ((uint32_t)p->offset + p->len > (uint32_t)IT3_EXPORT_BYTES) {
+            status = IT3P_ACK_BAD_OFFSET;
+        } else if (c->type == IT3RP_PARAM_WRITE) {
+            for (i = 0u; i < p->len; i++) g_staged[p->offset + i] = p->data[i];
+        } else {
+            answer->type = IT3RP_PARAM_DATA;
+            answer->body.param.offset = p->offset;
+            answer->body.param.len = p->len;
+            for (i = 0u; i < p->len; i++) answer->body.param.data[i] = IT3_EXPORT_BYTE(&g_ctl, (uint16_t)(p->offset + i));
+            return;
+        }
+        break;
+    case IT3RP_PARAM_COMMIT:
+        /* the import checks the whole image before it writes a byte: refused, the parameters stay */
+        status = idle ? import_status(IT3_IMPORT(&g_ctl, g_staged, (uint16_t)IT3_EXPORT_BYTES)) : IT3P_ACK_BAD_STATE;
+        break;
+    default:
+        status = IT3P_ACK_UNKNOWN_TYPE;
+        break;
+    }
+    answer->type = IT3RP_ACK;
+    answer->body.ack.acked_type = c->type;
+    answer->body.ack.acked_seq = c->seq;
+    answer->body.ack.status = status;
+}
+#else
+static uint16_t g_telem_seq;
+
 static void send_telemetry(void)
 {
     if (telemetry_send(g_telem_seq, &robot_status, &g_extra)) {
@@ -117,6 +247,7 @@ static void send_telemetry(void)
         g_extra.dropped++;
     }
 }
+#endif
 
 /* ---- boot ---------------------------------------------------------------------------- */
 
@@ -226,7 +357,7 @@ static void read_sensors(uint32_t k)
     robot_adc_sweep();                                      /* for the next period */
 }
 
-static void control(uint32_t k)
+static void control(uint32_t run_k)
 {
     int32_t r[ROBOT_REF_N];
     const int32_t both = steps_of_both();
@@ -240,7 +371,10 @@ static void control(uint32_t k)
     g_gap_um += (odometry - ranged - g_gap_um) / (1L << GAP_SHIFT);
     safety_check(&g_safety, SAFETY_LOST_STEPS, g_gap_um > (int32_t)ROBOT_LOST_STEPS_UM ||
                                                g_gap_um < -(int32_t)ROBOT_LOST_STEPS_UM);
-    reference_eval(k, r);
+    reference_eval(run_k, r);
+    if (g_amplitude_q16 != AMPLITUDE_ONE) {
+        for (j = 0; j < ROBOT_REF_N; j++) r[j] = scaled(r[j], g_amplitude_q16);
+    }
     g_in.y[0] = measure_um_to_q(y, ROBOT_Y_FRAC);
     for (j = 0; j < ROBOT_REF_N; j++) g_in.ref[j] = r[j];
     IT3_STEP(&g_ctl, &g_in, &g_out);
@@ -265,7 +399,7 @@ static void period(uint32_t k)
     switch (robot_status.state) {
     case ROBOT_STATE_RUNNING:
         read_sensors(k);
-        control(k);
+        control(k - g_run_start);
         if (safety_must_stop(&g_safety)) {
 #if ROBOT_ON_FAULT == ROBOT_ON_FAULT_DISABLE
             stop_drivers();
@@ -273,7 +407,7 @@ static void period(uint32_t k)
 #else
             robot_status.state = ROBOT_STATE_STOPPING;
 #endif
-        } else if (k + 1u >= (uint32_t)ROBOT_REF_END_PERIODS) {
+        } else if (k - g_run_start + 1u >= (uint32_t)ROBOT_REF_END_PERIODS) {
             robot_status.state = ROBOT_STATE_STOPPING;   /* the reference ended */
         }
         break;
@@ -285,7 +419,7 @@ static void period(uint32_t k)
             drive(&g_drive);
         }
         break;
-    default:                                         /* stopped or done: only telemetry */
+    default:                                         /* ready, stopped or done: only telemetry */
         break;
     }
     robot_status.rate = g_drive.rate_q16 / 65536L;
@@ -301,11 +435,15 @@ int main(void)
     hal_init();
     period_cycles = (hal_cpu_hz() / 1000000u) * (uint32_t)ROBOT_TS_US;
     cause = robot_reset_cause();
+    safety_init(&g_safety, ROBOT_FAULT_PERIODS);
+#if ROBOT_RADIO
+    robot_spi_init();                                /* before the watchdog: up to 100 ms with no radio */
+    if (radio_link_init() != NRF24L01_OK) safety_raise(&g_safety, (uint16_t)(ROBOT_FAULT_RADIO | ROBOT_FAULT_SELFTEST));
+#endif
     robot_watchdog_start();
     robot_stepper_init();
     robot_i2c_init();
     robot_adc_start((uint8_t)((1u << ROBOT_ADC_RANGE_CH) | (ROBOT_OBSTACLE_UM > 0 ? 1u << ROBOT_ADC_OBSTACLE_CH : 0u)));
-    safety_init(&g_safety, ROBOT_FAULT_PERIODS);
     sharp_init(&g_range);
     sharp_init(&g_obstacle);
     stepper_profile_init(&g_drive);
@@ -318,12 +456,16 @@ int main(void)
     if (safety_must_stop(&g_safety)) {
         robot_status.state = ROBOT_STATE_STOPPED;    /* the drivers were never enabled */
     } else {
-        robot_stepper_enable(1u);
-        robot_status.state = ROBOT_STATE_RUNNING;
-        (void)mpu6050_start_burst(g_imu_raw);
+        robot_stepper_enable(1u);                    /* holding at rest from here */
+        if (ROBOT_START_ON_COMMAND) robot_status.state = ROBOT_STATE_READY;
+        else start_run(0u);
     }
     robot_status.faults = g_safety.faults;
+#if ROBOT_RADIO
+    radio_slot(1u);
+#else
     send_telemetry();
+#endif
 
     hal_sched_start(&sched, hal_cycles(), period_cycles);
     for (;;) {
@@ -332,7 +474,11 @@ int main(void)
         t0 = hal_cycles();
         period(k);
         robot_status.faults = g_safety.faults;
+#if ROBOT_RADIO
+        if ((k & 1u) == 0u) radio_slot(k % (uint32_t)ROBOT_TELEMETRY_EVERY == 0u);
+#else
         if (k % (uint32_t)ROBOT_TELEMETRY_EVERY == 0u) send_telemetry();
+#endif
         robot_watchdog_kick();
         work = hal_cycles() - t0;
         if (work > robot_status.work_cycles_max) robot_status.work_cycles_max = work;

@@ -18,9 +18,11 @@
 #define ROBOT_FAULT_SELFTEST   0x0020u   /* a device failed the boot self-test (with its own bit) */
 #define ROBOT_FAULT_OVERFLOW   0x0040u   /* the controller's overflow count grew (reported, no stop) */
 #define ROBOT_FAULT_DEADLINE   0x0080u   /* a period overran ts (reported, no stop) */
+#define ROBOT_FAULT_RADIO      0x0100u   /* the NRF24L01 missing at boot (with ROBOT_FAULT_SELFTEST) */
 
 #define ROBOT_FAULTS_THAT_STOP ((uint16_t)(ROBOT_FAULT_IMU | ROBOT_FAULT_RANGE | ROBOT_FAULT_LOST_STEPS | \
-                                           ROBOT_FAULT_OBSTACLE | ROBOT_FAULT_WATCHDOG | ROBOT_FAULT_SELFTEST))
+                                           ROBOT_FAULT_OBSTACLE | ROBOT_FAULT_WATCHDOG | ROBOT_FAULT_SELFTEST | \
+                                           ROBOT_FAULT_RADIO))
 
 /* The checks counted over consecutive periods, one counter each. */
 enum { SAFETY_IMU, SAFETY_RANGE, SAFETY_LOST_STEPS, SAFETY_OBSTACLE, SAFETY_CHECKS };

@@ -15,6 +15,7 @@
 #define ROBOT_STATE_STOPPING 2u   /* the controlled stop: braking within the acceleration limit */
 #define ROBOT_STATE_STOPPED  3u   /* after a fault: drivers disabled */
 #define ROBOT_STATE_DONE     4u   /* the reference ended: stopped normally, drivers disabled */
+#define ROBOT_STATE_READY    5u   /* [radio] start = "command": self-test passed, holding, waiting for START */
 
 typedef struct {
     uint32_t period;          /* periods since the start of the run */
