@@ -345,6 +345,12 @@ def cmd_verify(args) -> int:
 def cmd_build(args) -> int:
     image = pipeline.build(_load(args), Path(args.out), args.target, _codegen_options(args),
                            bench=args.bench, app=args.app)
+    if args.app == "radio-bridge":
+        radio = image["radio"]
+        print(f"built {image['elf']} for {args.target} (the radio-bridge application: channel {radio['channel']}, "
+              f"{radio['data_rate']}, address {radio['address']}, serial {radio['bridge_baud']} baud)")
+        _print_size(image)
+        return 0
     print(f"built {image['elf']} for {args.target} ({image['numeric']}, {image['fls_eval']} FLS"
           f"{', bench image' if args.bench else ''}"
           f"{', small code: the fast one does not fit' if image['small_code'] else ''}"
@@ -352,9 +358,13 @@ def cmd_build(args) -> int:
              f"{', no PARAM_WRITE: no RAM for its staging buffer' if not image['param_write'] else ''}") + ")")
     if "reference" in image:
         print(robot.report_line(image["reference"]))
+    _print_size(image)
+    return 0
+
+
+def _print_size(image: dict) -> None:
     print(f"flash {image['flash_bytes']} of {image['flash_limit']} bytes, static RAM {image['ram_bytes']} "
           f"+ {image['stack_reserve']} stack of {image['ram_limit']} bytes")
-    return 0
 
 
 def cmd_robot_sim(args) -> int:
@@ -651,8 +661,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, choices=("stm32f1", "atmega328p", "host"))
     _add_out(p, "output directory (gen/, build/, build.json)", required=True)
     p.add_argument("--bench", action="store_true", help="build the bench image instead of the protocol image")
-    p.add_argument("--app", choices=tuple(APPS), help="build this application (docs/robot.md) instead of the "
-                                                       "protocol server")
+    p.add_argument("--app", choices=tuple(APPS), help="build this application instead of the protocol server: "
+                                                       "patrol-robot (docs/robot.md), radio-bridge (docs/protocol.md "
+                                                       "§10, needs [radio])")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_build)
 

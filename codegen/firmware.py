@@ -48,9 +48,9 @@ TARGETS = {
 
 
 #: Applications with their own main (firmware/apps/<dir>/, docs/robot.md), by their --app name.
-APPS = {"patrol-robot": "patrol_robot"}
+APPS = {"patrol-robot": "patrol_robot", "radio-bridge": "radio_bridge"}
 #: The targets each application has a board layer for.
-APP_TARGETS = {"patrol-robot": ("atmega328p", "stm32f1")}
+APP_TARGETS = {"patrol-robot": ("atmega328p", "stm32f1"), "radio-bridge": ("atmega328p", "stm32f1")}
 
 
 class BuildError(RunFailed):
@@ -219,19 +219,21 @@ def check_fit(target: Target, size: dict) -> None:
 
 
 def make(gen_dir: Path, build_dir: Path, target: Target, bench: bool = False, defines: tuple[str, ...] = (),
-         app: str | None = None) -> Path:
+         app: str | None = None, baud: int | None = None) -> Path:
     """Build the firmware with firmware/Makefile (with -D for each of defines; the application ``app``, an
-    :data:`APPS` name, instead of the protocol server); returns the ELF."""
+    :data:`APPS` name, instead of the protocol server; the UART at ``baud``, default the Makefile's);
+    returns the ELF."""
     if shutil.which("make") is None:
         raise BuildError("make is not installed (run make setup)")
     gen_dir, build_dir = Path(gen_dir).resolve(), Path(build_dir).resolve()
-    extra = " ".join([f"-include {gen_dir / 'it3_rom.h'} -fstack-usage", *(f"-D{d}" for d in defines)])
+    rom = gen_dir / "it3_rom.h"            # a controller's tables (an application without one has none)
+    extra = " ".join([*([f"-include {rom}"] if rom.exists() else []), "-fstack-usage", *(f"-D{d}" for d in defines)])
     if target.name == "atmega328p":        # frames only as large as this design needs: RAM
         extra += f" -DIT3P_MAX_PAYLOAD={AVR_MAX_PAYLOAD}u"
     stack = {"atmega328p": ["AVR_STACK_MIN=0"], "stm32f1": ["STM32_STACK_MIN=0"]}.get(target.name, [])
     cmd = ["make", "-s", "-C", str(resources.firmware_dir()), f"TARGET={target.name}", f"GEN={gen_dir}",
            f"OUT={build_dir}", f"EXTRA_CFLAGS={extra}", *stack] + (["BENCH=1"] if bench else []) \
-        + ([f"APP={APPS[app]}"] if app else [])
+        + ([f"APP={APPS[app]}"] if app else []) + ([f"BAUD={baud}"] if baud is not None else [])
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         text = (proc.stderr + proc.stdout).splitlines()

@@ -402,6 +402,8 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
             raise ConfigError("--target", f"--app {app} runs on {' or '.join(APP_TARGETS[app])}, not {target}")
         if bench:
             raise ConfigError("--bench", f"--app {app} has no bench image: bench the controller without --app")
+        if app == "radio-bridge":
+            return build_radio_bridge(config, out, target)
         if options.numeric != "fixed":
             raise ConfigError("--numeric", f"--app {app} runs the fixed-point controller (its drivers are integer)")
         if config.robot is None:
@@ -452,6 +454,32 @@ def build(config: Config, out: Path, target: str, options: CodegenOptions = Code
     write_json(out / "build.json", image)
     check_fit(spec, size)
     return {**image, "gen": str(out / "gen"), "layout": layout}
+
+
+def build_radio_bridge(config: Config, out: Path, target: str) -> dict:
+    """The radio bridge's image (firmware/apps/radio_bridge/, docs/protocol.md §10): no controller; ``out/gen``
+    holds radio_config.h from the config's [radio], the UART runs at its bridge_baud. build.json as
+    :func:`build`'s, with ``radio`` (the link's settings) instead of the controller's fields."""
+    from .firmware import TARGETS, check_fit, make, sizes, stack_reserve
+    from .radio import radio_config_h
+    if config.radio is None:
+        raise ConfigError("radio", "--app radio-bridge needs the config's [radio] table (the NRF24L01 link, "
+                                   "docs/protocol.md §10)")
+    spec, out = TARGETS[target], Path(out)
+    radio = config.radio
+    write_directory({"radio_config.h": radio_config_h(radio)}, out / "gen")
+    elf = make(out / "gen", out / "build", spec, app="radio-bridge", baud=radio.bridge_baud)
+    size = sizes(elf, spec)
+    size["stack_bytes"] = stack_reserve(spec, 0)      # the loop's own frames: no controller step on top
+    image = {"target": target, "elf": str(elf), "flash_bytes": size["flash_bytes"], "ram_bytes": size["ram_bytes"],
+             "flash_limit": spec.flash_bytes, "ram_limit": spec.ram_bytes, "stack_reserve": size["stack_bytes"],
+             "app": "radio-bridge", "bench": False,
+             "radio": {"channel": radio.channel, "address": radio.address.hex().upper(), "data_rate": radio.data_rate,
+                       "power": radio.power, "retransmits": radio.retransmits,
+                       "retry_delay_us": radio.retry_delay_us, "irq": radio.irq, "bridge_baud": radio.bridge_baud}}
+    write_json(out / "build.json", image)
+    check_fit(spec, size)
+    return {**image, "gen": str(out / "gen")}
 
 
 def bench_measurements(config: Config, options: CodegenOptions) -> list:

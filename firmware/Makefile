@@ -11,7 +11,9 @@
 #          the protocol ("C <cycles>" per step, then "DONE", then halt).
 #   BAUD   UART baud rate (default 1000000; ignored by the host target).
 #   APP    an application instead of the protocol server: apps/<APP>/ (its app.mk lists its sources;
-#          apps/patrol_robot: the robot of docs/robot.md, with robot_config.h and robot_tables.c in GEN)
+#          apps/patrol_robot: the robot of docs/robot.md, with robot_config.h and robot_tables.c in GEN;
+#          apps/radio_bridge: the NRF24L01 bridge (docs/protocol.md section 10), radio_config.h in GEN and
+#          no controller)
 #   EXTRA_SRCS    more C files to link, e.g. a robot's hal_read_inputs/hal_write_outputs
 #   EXTRA_CFLAGS  more compiler flags (e.g. -fstack-usage)
 #   Relative GEN/OUT/EXTRA_SRCS paths are taken from firmware/ (make -C changes
@@ -37,9 +39,6 @@ OUT_DIR   := $(abspath $(OUT))
 ifeq ($(wildcard $(BOARD_DIR)/board.mk),)
 $(error TARGET=$(TARGET): no board $(BOARD_DIR) (boards: $(notdir $(wildcard $(FW_DIR)/boards/*))))
 endif
-ifeq ($(wildcard $(GEN_DIR)/it3_controller_api.h),)
-$(error GEN=$(GEN): no it3_controller_api.h in $(GEN_DIR) (relative paths are taken from firmware/))
-endif
 ifeq ($(BENCH),1)
 ifeq ($(wildcard $(GEN_DIR)/bench_inputs.h),)
 $(error BENCH=1: no bench_inputs.h in GEN=$(GEN))
@@ -61,8 +60,14 @@ include $(BOARD_DIR)/board.mk
 APP_SRCS :=
 APP_CFLAGS :=
 APP_LDFLAGS :=
+APP_NO_CONTROLLER :=
 ifneq ($(APP),)
 include $(APP_DIR)/app.mk                  # sets APP_SRCS (portable and boards/$(TARGET)/ sources)
+endif
+ifneq ($(APP_NO_CONTROLLER),1)             # an app.mk sets it to 1 for an application without a controller
+ifeq ($(wildcard $(GEN_DIR)/it3_controller_api.h),)
+$(error GEN=$(GEN): no it3_controller_api.h in $(GEN_DIR) (relative paths are taken from firmware/))
+endif
 endif
 
 WARN   := -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror

@@ -28,13 +28,19 @@ TARGETS = {"avr": (["avr-gcc", "-mmcu=atmega328p", "-Os"], APP / "boards" / "atm
 
 TESTS = ["init_registers", "init_prx", "missing_part", "plain_nrf24l01", "bad_config", "send_sent",
          "send_retransmits", "send_lost", "stuck_part", "spi_error", "ack_payload", "prx_receive", "bad_width",
-         "irq_polling"]
+         "irq_polling", "flush_ack", "retry_init"]
 
 # (what breaks, text of the driver, its replacement, the test that must then fail)
 MUTATIONS = [
     ("no read-back", "        if (back[i] != value[i]) rc = NRF24L01_ERR_MISSING;\n", "", "plain_nrf24l01"),
-    ("power-on wait 300 ms", "bound = cycles_us(POWER_ON_US)", "bound = cycles_us(3u * POWER_ON_US)",
+    ("power-on wait 300 ms", "return init_part(config, POWER_ON_US);", "return init_part(config, 3u * POWER_ON_US);",
      "missing_part"),
+    ("retry with the power-on wait", "return init_part(config, 0u);", "return init_part(config, POWER_ON_US);",
+     "retry_init"),
+    ("FLUSH_TX not sent", "    return command(CMD_FLUSH_TX, NULL, NULL, 0u, NULL);\n}", "    return NRF24L01_OK;\n}",
+     "flush_ack"),
+    ("PRX TX_DS not cleared", "s_radio.role == NRF24L01_PRX ? (uint8_t)(STATUS_RX_DR | STATUS_TX_DS) : STATUS_RX_DR",
+     "STATUS_RX_DR", "prx_receive"),
     ("1-byte CRC", "#define CONFIG_CRCO     0x04u", "#define CONFIG_CRCO     0x00u", "init_registers"),
     ("250 kbps as 2 Mbps", "{RF_DR_LOW, 0u, RF_DR_HIGH}", "{RF_DR_HIGH, 0u, RF_DR_HIGH}", "init_registers"),
     ("no power-up wait", "    wait_us(POWER_UP_US);\n", "", "init_registers"),

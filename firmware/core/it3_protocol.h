@@ -36,7 +36,9 @@ extern "C" {
 enum { IT3P_MEAS = 0x01, IT3P_START = 0x02, IT3P_STOP = 0x03, IT3P_RESET = 0x04, IT3P_PARAM_READ = 0x05,
        IT3P_PARAM_WRITE = 0x06, IT3P_PARAM_COMMIT = 0x07, IT3P_INFO = 0x08, IT3P_ACK = 0x80, IT3P_CTRL = 0x81,
        IT3P_PARAM_DATA = 0x85, IT3P_INFO_REPLY = 0x88, IT3P_LOG = 0x89,
-       IT3P_TELEM = 0x8A /* the robot application's telemetry (firmware/apps/patrol_robot/telemetry.h) */ };
+       IT3P_TELEM = 0x8A /* the robot application's telemetry (firmware/apps/patrol_robot/telemetry.h) */,
+       /* the radio bridge's link (firmware/apps/radio_bridge/, docs/protocol.md section 10) */
+       IT3P_RADIO_SEND = 0x0A, IT3P_RADIO_RECV = 0x8B, IT3P_BRIDGE_STATUS = 0x8C };
 
 /* --- payload constants (additions; mirrored in hil/protocol.py) --------- */
 
@@ -72,6 +74,7 @@ enum { IT3P_MEAS = 0x01, IT3P_START = 0x02, IT3P_STOP = 0x03, IT3P_RESET = 0x04,
 #define IT3P_PARAM_DATA_MAX   (IT3P_MAX_PAYLOAD - 2u)   /* 198: data bytes after the u16 offset */
 #define IT3P_INFO_FIXED_BYTES 14u   /* INFO_REPLY up to (excluding) prefix */
 #define IT3P_INFO_PREFIX_MAX  32u
+#define IT3P_BRIDGE_STATUS_BYTES 15u  /* radio_status i8, received u32, dropped u32, acks_queued u32, serial_rx_errors u16 */
 
 typedef struct { uint8_t type; uint16_t seq; uint16_t len; uint8_t payload[IT3P_MAX_PAYLOAD]; } it3p_frame_t;
 

@@ -232,7 +232,8 @@ uint8_t robot_radio_irq(void)
 }
 
 /* The model's PTX sends a packet of `width` bytes to the driver's PRX (listening: powered, CE high);
- * the PRX's first ACK payload goes back with the acknowledgement. */
+ * the PRX's first ACK payload goes back with the acknowledgement, and then TX_DS is set (datasheet:
+ * on the PRX, TX_DS means an ACK payload was sent). */
 static void air_packet(const uint8_t *data, uint8_t width)
 {
     if (!powered_prx() || !m.ce) return;
@@ -242,6 +243,7 @@ static void air_packet(const uint8_t *data, uint8_t width)
         memcpy(m.last_ack, m.tx.data[0], NRF24L01_PAYLOAD);
         m.acks_sent++;
         fifo_pop(&m.tx);
+        m.status |= 0x20u;
     }
 }
 
@@ -603,6 +605,54 @@ static void test_irq_polling(void)
     CHECK(m.transfers - before <= 4u, "%lu SPI transfers for one packet's polls", (unsigned long)(m.transfers - before));
 }
 
+static void test_flush_ack(void)
+{
+    nrf24l01_config_t c = config(NRF24L01_PRX);
+    uint8_t old[NRF24L01_PAYLOAD], newer[NRF24L01_PAYLOAD], p[NRF24L01_PAYLOAD], got[NRF24L01_PAYLOAD];
+    model_reset();
+    CHECK(nrf24l01_flush_ack() == NRF24L01_ERR_STATE, "flush_ack before init accepted");
+    CHECK(nrf24l01_init(&c) == NRF24L01_OK, "init");
+    payload(old, 0x10u);
+    payload(newer, 0x20u);
+    payload(p, 0x30u);
+    CHECK(nrf24l01_queue_ack(old) == NRF24L01_OK && nrf24l01_queue_ack(old) == NRF24L01_OK, "queue_ack");
+    CHECK(nrf24l01_flush_ack() == NRF24L01_OK && m.tx.n == 0u, "flush_ack: %u ACK payloads left", m.tx.n);
+    CHECK(nrf24l01_queue_ack(newer) == NRF24L01_OK, "queue_ack after the flush");
+    air_packet(p, NRF24L01_PAYLOAD);
+    CHECK(m.acks_sent == 1u && memcmp(m.last_ack, newer, sizeof newer) == 0, "the ACK payload sent is not the new one");
+    CHECK(nrf24l01_receive(got) == 1 && memcmp(got, p, sizeof got) == 0, "the packet not received");
+    air_packet(p, NRF24L01_PAYLOAD);
+    CHECK(m.acks_sent == 1u, "an ACK payload after the only one went out");
+    model_reset();
+    c = config(NRF24L01_PTX);
+    CHECK(nrf24l01_init(&c) == NRF24L01_OK, "PTX init");
+    CHECK(nrf24l01_flush_ack() == NRF24L01_ERR_STATE, "flush_ack on the PTX accepted");
+}
+
+static void test_retry_init(void)
+{
+    nrf24l01_config_t c = config(NRF24L01_PRX);
+    uint32_t t0;
+    int8_t rc;
+    model_reset();
+    m.present = 0u;
+    m.floating = 0xFFu;
+    t0 = s_now;
+    rc = nrf24l01_retry_init(&c);
+    CHECK(rc == NRF24L01_ERR_MISSING, "retry_init with no part returned %d", rc);
+    CHECK(s_now - t0 < US(1000), "retry_init with no part took %lu cycles, not one look",
+          (unsigned long)(s_now - t0));
+    CHECK(nrf24l01_flush_ack() == NRF24L01_ERR_STATE, "flush_ack accepted after a failed retry");
+    m.present = 1u;
+    t0 = s_now;
+    rc = nrf24l01_retry_init(&c);
+    CHECK(rc == NRF24L01_OK, "retry_init with the part returned %d", rc);
+    CHECK(m.regs[0x00] == 0x0Fu && m.ce == 1u && m.tx.n == 0u, "CONFIG %02X CE %u TX FIFO %u after retry_init",
+          m.regs[0x00], m.ce, m.tx.n);
+    CHECK(s_now - t0 >= US(4500) && s_now - t0 < US(20000), "retry_init took %lu cycles: not the power-up wait",
+          (unsigned long)(s_now - t0));
+}
+
 static const struct {
     const char *name;
     void (*run)(void);
@@ -621,6 +671,8 @@ static const struct {
     {"prx_receive", test_prx_receive},
     {"bad_width", test_bad_width},
     {"irq_polling", test_irq_polling},
+    {"flush_ack", test_flush_ack},
+    {"retry_init", test_retry_init},
 };
 
 #define TESTS (sizeof s_tests / sizeof s_tests[0])

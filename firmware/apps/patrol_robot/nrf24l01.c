@@ -147,11 +147,12 @@ static int8_t config_valid(const nrf24l01_config_t *c)
     return NRF24L01_OK;
 }
 
-/* Bounded wait for an answer after the power-on reset: CONFIG reads anything but what a missing
- * part's MISO gives (0x00 or 0xFF: CONFIG's reset value is 0x08, its bit 7 always 0). */
-static int8_t wait_for_part(void)
+/* Bounded wait (up to wait_us, at least one look) for an answer after the power-on reset: CONFIG
+ * reads anything but what a missing part's MISO gives (0x00 or 0xFF: CONFIG's reset value is 0x08,
+ * its bit 7 always 0). */
+static int8_t wait_for_part(uint32_t wait_us)
 {
-    uint32_t start = hal_cycles(), bound = cycles_us(POWER_ON_US), elapsed;
+    uint32_t start = hal_cycles(), bound = cycles_us(wait_us), elapsed;
     do {
         uint8_t config = 0u;
         elapsed = (uint32_t)(hal_cycles() - start);
@@ -161,7 +162,8 @@ static int8_t wait_for_part(void)
     return NRF24L01_ERR_MISSING;
 }
 
-int8_t nrf24l01_init(const nrf24l01_config_t *config)
+/* nrf24l01_init and nrf24l01_retry_init: the part looked for during power_on_us, then set up. */
+static int8_t init_part(const nrf24l01_config_t *config, uint32_t power_on_us)
 {
     static const uint8_t rf_rate[3] = {RF_DR_LOW, 0u, RF_DR_HIGH};
     uint8_t base = (uint8_t)(CONFIG_EN_CRC | CONFIG_CRCO | (config->role == NRF24L01_PRX ? CONFIG_PRIM_RX : 0u));
@@ -186,7 +188,7 @@ int8_t nrf24l01_init(const nrf24l01_config_t *config)
     s_radio.counters = (nrf24l01_counters_t){0u, 0u, 0u, 0u, 0u};
     if (rc != NRF24L01_OK) return rc;
     robot_radio_ce(0u);
-    rc = wait_for_part();
+    rc = wait_for_part(power_on_us);
     for (i = 0u; i < 8u && rc == NRF24L01_OK; i++) rc = write_checked1(setup[i][0], setup[i][1]);
     for (i = 0u; i < 2u && rc == NRF24L01_OK; i++) rc = write_checked(address_regs[i], config->address, NRF24L01_ADDRESS);
     if (rc == NRF24L01_OK) rc = enable_ack_payloads();
@@ -206,6 +208,16 @@ int8_t nrf24l01_init(const nrf24l01_config_t *config)
     s_radio.ready = 1u;
     if (config->role == NRF24L01_PRX) robot_radio_ce(1u);                         /* listening */
     return NRF24L01_OK;
+}
+
+int8_t nrf24l01_init(const nrf24l01_config_t *config)
+{
+    return init_part(config, POWER_ON_US);
+}
+
+int8_t nrf24l01_retry_init(const nrf24l01_config_t *config)
+{
+    return init_part(config, 0u);
 }
 
 int8_t nrf24l01_send(const uint8_t payload[NRF24L01_PAYLOAD])
@@ -280,8 +292,10 @@ int8_t nrf24l01_receive(uint8_t buf[NRF24L01_PAYLOAD])
     if (!s_radio.ready) return NRF24L01_ERR_STATE;
     /* IRQ high and the FIFO found empty (or its payloads taken) before: nothing new, no SPI */
     if (s_radio.use_irq && !s_radio.rx_more && !robot_radio_irq()) return 0;
-    /* RX_DR cleared first: a payload arriving after the FIFO check sets it (and IRQ) again */
-    rc = write_reg(REG_STATUS, STATUS_RX_DR);
+    /* RX_DR cleared first: a payload arriving after the FIFO check sets it (and IRQ) again.  The PRX
+     * also clears TX_DS, which it gets when an ACK payload has gone out: nothing waits for it, and
+     * left set it would hold the IRQ pin low. */
+    rc = write_reg(REG_STATUS, s_radio.role == NRF24L01_PRX ? (uint8_t)(STATUS_RX_DR | STATUS_TX_DS) : STATUS_RX_DR);
     if (rc == NRF24L01_OK) rc = read_reg(REG_FIFO_STATUS, &fifo);
     if (rc != NRF24L01_OK) return rc;
     s_radio.rx_more = (fifo & FIFO_RX_EMPTY) == 0u;
@@ -304,6 +318,12 @@ int8_t nrf24l01_queue_ack(const uint8_t payload[NRF24L01_PAYLOAD])
 {
     if (!s_radio.ready || s_radio.role != NRF24L01_PRX) return NRF24L01_ERR_STATE;
     return command((uint8_t)(CMD_W_ACK_PAYLOAD | 0u), payload, NULL, NRF24L01_PAYLOAD, NULL);
+}
+
+int8_t nrf24l01_flush_ack(void)
+{
+    if (!s_radio.ready || s_radio.role != NRF24L01_PRX) return NRF24L01_ERR_STATE;
+    return command(CMD_FLUSH_TX, NULL, NULL, 0u, NULL);
 }
 
 const nrf24l01_counters_t *nrf24l01_counters(void)

@@ -68,6 +68,10 @@ typedef struct {
  * the counters start at zero.  Takes 5 ms, 100 ms with no part: call it (after robot_spi_init)
  * before the watchdog starts. */
 int8_t nrf24l01_init(const nrf24l01_config_t *config);
+/* nrf24l01_init again on a part powered long ago (a retry after a failed init, the watchdog
+ * running): one look for the part instead of the 100 ms power-on wait, so a missing part costs a
+ * few SPI bytes; 5 ms when it answers (the power-up wait). */
+int8_t nrf24l01_retry_init(const nrf24l01_config_t *config);
 /* PTX: queue one 32-byte payload and pulse CE (>= 10 us); the result comes from nrf24l01_poll_tx.
  * NRF24L01_ERR_STATE while a send is in flight. */
 int8_t nrf24l01_send(const uint8_t payload[NRF24L01_PAYLOAD]);
@@ -75,10 +79,14 @@ int8_t nrf24l01_send(const uint8_t payload[NRF24L01_PAYLOAD]);
  * when nothing is in flight. */
 int8_t nrf24l01_poll_tx(void);
 /* 1 and the payload in buf when one was waiting (RX FIFO not empty), 0 none, < 0 an error.  A
- * payload whose width (R_RX_PL_WID) is not 32 is flushed and counted as dropped (0). */
+ * payload whose width (R_RX_PL_WID) is not 32 is flushed and counted as dropped (0).  The PRX also
+ * clears TX_DS (set when an ACK payload went out) here. */
 int8_t nrf24l01_receive(uint8_t buf[NRF24L01_PAYLOAD]);
 /* PRX: the payload sent back with the next acknowledgement on pipe 0 (W_ACK_PAYLOAD). */
 int8_t nrf24l01_queue_ack(const uint8_t payload[NRF24L01_PAYLOAD]);
+/* PRX: drop the ACK payloads still queued (FLUSH_TX), e.g. a command not yet picked up that a newer
+ * one replaces.  The part holds up to 3; the next acknowledgement then carries no payload. */
+int8_t nrf24l01_flush_ack(void);
 const nrf24l01_counters_t *nrf24l01_counters(void);
 
 #endif /* NRF24L01_H */
