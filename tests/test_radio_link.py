@@ -2,8 +2,9 @@
 
 tests/c/radio_link_test.c runs radio_link.c with the payload codec's robot half (IT3RP_ROBOT_SIDE)
 behind a scripted fake of the NRF24L01 driver and of the application's robot_command; the payloads
-it sends are decoded here with hil/radio.py.  What must hold: every payload takes the next seq; a
-pending answer goes before the telemetry; a repeated command is answered again without being
+it sends are decoded here with hil/radio.py.  What must hold (docs/protocol.md §9): TELEM's seq counts
+the telemetry payloads and an answer carries its command's seq; a pending answer goes before the
+telemetry; a repeated command is answered again without being
 executed again (except PARAM_READ, which changes nothing); a payload that fails its CRC gets no
 answer; a type the robot does not take is answered UNKNOWN_TYPE; a busy radio sends nothing and
 the answer waits for the next free slot.
@@ -77,15 +78,15 @@ def test_telemetry_takes_consecutive_seqs(harness):
 def test_answer_goes_before_telemetry(harness):
     sent, executed, _ = run(harness, rx(7, radio.Start()), "telem", "telem")
     assert executed == [(MsgType.START, 7)]
-    assert sent[0] == (0, radio.Ack(MsgType.START, 7, AckStatus.OK))
-    assert sent[1][0] == 1 and isinstance(sent[1][1], radio.Telem)
+    assert sent[0] == (7, radio.Ack(MsgType.START, 7, AckStatus.OK))
+    assert sent[1][0] == 0 and isinstance(sent[1][1], radio.Telem)
 
 
 def test_repeat_answered_not_executed_twice(harness):
     sent, executed, counters = run(harness, rx(3, radio.Stop()), "slot", rx(3, radio.Stop()), "slot",
                                    rx(4, radio.Stop()), "slot", "counters")
     assert executed == [(MsgType.STOP, 3), (MsgType.STOP, 4)]
-    assert [m for _, m in sent] == [radio.Ack(MsgType.STOP, 3, AckStatus.OK)] * 2 + [radio.Ack(MsgType.STOP, 4, 0)]
+    assert sent == [(3, radio.Ack(MsgType.STOP, 3, AckStatus.OK))] * 2 + [(4, radio.Ack(MsgType.STOP, 4, 0))]
     assert counters == [[0, 3, 0, 2, 0]]
 
 
@@ -93,7 +94,7 @@ def test_param_read_is_read_again(harness):
     read = radio.ParamRead(offset=22, length=4)
     sent, executed, _ = run(harness, rx(9, read), "slot", rx(9, read), "slot")
     assert executed == [(MsgType.PARAM_READ, 9)] * 2
-    assert [m for _, m in sent] == [radio.ParamData(offset=22, data=bytes([22, 23, 24, 25]))] * 2
+    assert sent == [(9, radio.ParamData(offset=22, data=bytes([22, 23, 24, 25])))] * 2
 
 
 def test_bad_crc_dropped_unknown_type_answered(harness):
@@ -103,7 +104,7 @@ def test_bad_crc_dropped_unknown_type_answered(harness):
                                         ja_hat_q8=0, delta_hat_q8=0, rate=0, faults=0, misses=0))
     sent, executed, counters = run(harness, f"rx {good.hex()}", "slot", f"rx {telem.hex()}", "slot", "counters")
     assert executed == []
-    assert [m for _, m in sent] == [radio.Ack(MsgType.TELEM, 6, AckStatus.UNKNOWN_TYPE)]
+    assert sent == [(6, radio.Ack(MsgType.TELEM, 6, AckStatus.UNKNOWN_TYPE))]
     assert counters == [[0, 1, 0, 0, 1]]
 
 
@@ -111,6 +112,6 @@ def test_busy_radio_holds_the_answer(harness):
     sent, executed, counters = run(harness, "busy", rx(1, radio.Start()), "telem", "free", "telem", "telem",
                                    "counters")
     assert executed == [(MsgType.START, 1)]                     # read while the radio was busy
-    assert sent[0] == (0, radio.Ack(MsgType.START, 1, AckStatus.OK))
-    assert isinstance(sent[1][1], radio.Telem) and len(sent) == 2
+    assert sent[0] == (1, radio.Ack(MsgType.START, 1, AckStatus.OK))
+    assert sent[1][0] == 0 and isinstance(sent[1][1], radio.Telem) and len(sent) == 2
     assert counters == [[1, 1, 1, 1, 0]]

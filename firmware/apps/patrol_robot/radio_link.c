@@ -11,7 +11,7 @@ static radio_link_counters_t s_count;
 static it3rp_seen_t s_seen;
 static it3rp_msg_t s_answer;          /* the answer waiting for a slot */
 static uint8_t s_answer_pending;
-static uint16_t s_seq;                /* of the next payload sent */
+static uint16_t s_telem_seq;          /* of the next TELEM (an answer carries its command's seq) */
 
 int8_t radio_link_init(void)
 {
@@ -34,17 +34,17 @@ static uint8_t radio_free(void)
     return 1u;                        /* SENT, LOST, IDLE, or an error (the send reports it again) */
 }
 
-static void send(it3rp_msg_t *m)
+/* 1 when the radio took the payload. */
+static uint8_t send(const it3rp_msg_t *m)
 {
     uint8_t payload[IT3RP_PAYLOAD_BYTES];
-    m->seq = s_seq;
-    if (it3rp_encode(m, payload) != IT3RP_OK) return;
-    if (nrf24l01_send(payload) == NRF24L01_OK) s_seq++;
+    return it3rp_encode(m, payload) == IT3RP_OK && nrf24l01_send(payload) == NRF24L01_OK;
 }
 
 static void ack(uint8_t type, uint16_t seq, uint8_t status)
 {
     s_answer.type = IT3RP_ACK;
+    s_answer.seq = seq;
     s_answer.body.ack.acked_type = type;
     s_answer.body.ack.acked_seq = seq;
     s_answer.body.ack.status = status;
@@ -72,6 +72,7 @@ static void command(const uint8_t payload[IT3RP_PAYLOAD_BYTES])
         return;
     }
     robot_command(&m, &s_answer);
+    s_answer.seq = m.seq;
     s_answer_pending = 1u;
     s_count.commands++;
     if (s_answer.type == IT3RP_ACK) it3rp_seen_done(&s_seen, m.type, m.seq, s_answer.body.ack.status);
@@ -85,15 +86,17 @@ void radio_link_slot(const it3rp_telem_t *telem)
     for (i = 0u; i < COMMANDS_PER_SLOT && nrf24l01_receive(payload) == 1; i++) command(payload);
     if (!free_now) return;
     if (s_answer_pending) {
-        send(&s_answer);
-        s_answer_pending = 0u;
-        s_count.answers++;
+        s_answer_pending = 0u;                  /* not taken: the laptop repeats the command */
+        if (send(&s_answer)) s_count.answers++;
     } else if (telem != 0) {
         it3rp_msg_t m;
         m.type = IT3RP_TELEM;
+        m.seq = s_telem_seq;
         m.body.telem = *telem;
-        send(&m);
-        s_count.telemetry++;
+        if (send(&m)) {
+            s_telem_seq++;
+            s_count.telemetry++;
+        }
     }
 }
 

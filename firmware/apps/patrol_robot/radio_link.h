@@ -7,9 +7,11 @@
  * other period, robot_app.c) radio_link_slot reads the commands that came back, executes the new
  * ones (robot_command, the application's) and sends the answer of the last, or else the TELEM it
  * was given (none: nothing to send).
- * Every payload takes the next seq, so the laptop counts a gap as a lost payload.  A repeated
- * command (same type and seq: its answer was lost) is answered again and not executed twice
- * (it3rp_seen); a PARAM_READ, which changes nothing, is simply read again.  Nothing here waits:
+ *
+ * TELEM's seq counts the telemetry payloads (a gap at the laptop is that many lost); an answer
+ * carries its command's seq (docs/protocol.md §9).  A repeated command (same type and seq: its
+ * answer was lost) is answered again and not executed twice (it3rp_seen); a PARAM_READ, which
+ * changes nothing, is simply read again.  Nothing here waits:
  * a slot whose previous payload is still being retransmitted sends nothing (counted as busy).
  */
 #ifndef RADIO_LINK_H
@@ -35,7 +37,7 @@ void radio_link_slot(const it3rp_telem_t *telem);
 const radio_link_counters_t *radio_link_counters(void);
 
 /* The application's: execute a new command and fill its answer (an ACK, or PARAM_DATA for a
- * PARAM_READ), type and body; radio_link sets the answer's seq. */
+ * PARAM_READ), type and body; radio_link sets the answer's seq (the command's). */
 void robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer);
 
 #endif /* RADIO_LINK_H */
