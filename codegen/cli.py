@@ -18,6 +18,7 @@ import numpy as np
 
 from hil.emulators import EmulatorError
 from hil.harness import BoardError
+from hil import monitor as radio_monitor
 
 from . import pipeline
 from .ablation import markdown as ablation_markdown
@@ -413,6 +414,55 @@ def cmd_hil(args) -> int:
 
 
 
+def cmd_monitor(args) -> int:
+    """The laptop side of the radio link (hil/monitor.py, docs/monitor.md): exit 0, 1 when a command was not
+    acknowledged or was refused or no radio payload came, 2 for a bad port or command. Ctrl-C ends the run
+    (exit 0 with what was seen; every file is written whole)."""
+    import threading
+    from .robot_sim import FAULT_BITS
+    try:
+        commands = [radio_monitor.parse_command(text) for text in args.command or []]
+    except ValueError as err:
+        raise ConfigError("--command", str(err)) from None
+    plots = None
+    if not args.no_plot:
+        from . import plots                       # matplotlib only when there is a figure
+    window = plots.monitor_window() if plots else None
+    out = Path(args.out)
+
+    def title(m) -> str:
+        return f"it3gen monitor on {args.port}: {m.frames} frames, {m.lost} lost"
+
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
+    try:
+        try:
+            link = radio_monitor.BridgeLink(args.port, args.baud)
+        except radio_monitor.LinkError as err:
+            raise ConfigError("--port", str(err)) from None
+        try:
+            monitor = radio_monitor.Monitor(link, args.ts, out, FAULT_BITS, None if args.quiet else sys.stderr,
+                                            command_timeout_s=args.command_timeout)
+            redraw = None if window is None else lambda m: window(m.columns(), title(m), FAULT_BITS)
+            s = monitor.run(args.duration, commands, stop, on_tick=redraw)
+        finally:
+            link.close()
+        if plots:
+            plots.save_png(plots.monitor_figure(monitor.columns(), title(monitor), FAULT_BITS), out / "monitor.png")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    quality = "-" if s["link_quality_overall"] is None else f"{100 * s['link_quality_overall']:.1f} %"
+    print(f"monitor {args.port}: {s['duration']:.1f} s, {counted(s['frames'], 'frame')}, {s['lost']} lost "
+          f"(link quality {quality}), {counted(s['crc_errors'], 'CRC error')}, {s['commands_acked']} of "
+          f"{counted(s['commands_sent'], 'command')} acknowledged, {counted(s['retries'], 'retry', 'retries')}; "
+          f"t = period x ts = {args.ts:g} s (--ts)")
+    print(f"wrote {out}/: telemetry.csv, monitor.json" + (", params.bin" if s["param_read"] else "")
+          + (", monitor.png" if plots else ""))
+    if s["failed"]:
+        return _fail(s["failed"] + (f"; not run: {', '.join(s['skipped'])}" if s["skipped"] else ""))
+    return 0
+
+
 def cmd_bench(args) -> int:
     config = _load(args)
     out = Path(args.out)
@@ -691,6 +741,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_out(p, "output directory (default out/robot-sim)", default="out/robot-sim")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_robot_sim)
+
+    p = sub.add_parser("monitor", help="the robot's radio link through the radio bridge: telemetry, commands "
+                                       "(docs/monitor.md)")
+    p.add_argument("--port", required=True, help="pyserial URL of the radio bridge (/dev/ttyUSB0, /dev/pts/N, "
+                                                 "socket://host:port)")
+    p.add_argument("--baud", type=_positive_int, default=radio_monitor.DEFAULT_BAUD,
+                   help=f"the bridge's baud ([radio] bridge_baud, default {radio_monitor.DEFAULT_BAUD})")
+    p.add_argument("--duration", type=_positive_float, help="seconds to log (default: until Ctrl-C)")
+    p.add_argument("--command", action="append", metavar="CMD",
+                   help="start, stop, amplitude=X, param-read, param-write=FILE or commit, sent in the order given "
+                        "(repeatable)")
+    p.add_argument("--ts", type=_positive_float, default=radio_monitor.DEFAULT_TS,
+                   help=f"the robot's period ([robot] ts, default {radio_monitor.DEFAULT_TS:g} s): telemetry.csv's "
+                        "t = period x ts")
+    p.add_argument("--command-timeout", type=_positive_float, default=radio_monitor.COMMAND_TIMEOUT_S, metavar="S",
+                   help=f"seconds a command is repeated (every {radio_monitor.RETRY_S * 1e3:g} ms) before it counts "
+                        f"as not acknowledged (default {radio_monitor.COMMAND_TIMEOUT_S:g})")
+    p.add_argument("--no-plot", action="store_true", help="no figure: no live window, no monitor.png")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    _add_out(p, "output directory (default out/monitor)", default="out/monitor")
+    p.set_defaults(func=cmd_monitor)
 
     p = sub.add_parser("bench", help="step cost on the emulated MCU (fixed, float, dense)")
     _add_config(p)

@@ -8,6 +8,7 @@ the canvas.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -261,3 +262,65 @@ def robot_figures(trace: dict, summary: dict) -> dict:
     ax[2, 0].set_xlabel("t (s)")
     figures["robot_drive"] = fig
     return figures
+
+
+def monitor_figure(telemetry: dict, title: str, fault_bits: dict[str, int], fig=None):
+    """The robot's radio telemetry (it3gen monitor, hil/monitor.py): r and y; the force u; the adaptive
+    quantities max |θa|, Ĵa, δ̂; the faults, a row per bit that was set. ``telemetry`` holds the columns of
+    telemetry.csv (SI units); ``fig``: a figure of this function to draw again (the live window)."""
+    if fig is None:
+        fig, ax = _axes(4, 1, 8.0, 2.0)
+    else:
+        ax = np.array(fig.axes).reshape(4, 1)
+        for a in ax[:, 0]:
+            a.cla()
+    t = np.asarray(telemetry["t"], dtype=float)
+    ax[0, 0].plot(t, np.asarray(telemetry["r"]) * 1e3, lw=1.0, label="r")
+    ax[0, 0].plot(t, np.asarray(telemetry["y"]) * 1e3, lw=0.8, ls="--", label="y")
+    ax[0, 0].set_ylabel("mm")
+    ax[0, 0].legend(loc="upper right", fontsize=8)
+    ax[0, 0].set_title(title)
+    ax[1, 0].plot(t, telemetry["u"], lw=0.8)
+    ax[1, 0].set_ylabel("u (N)")
+    for name, label in (("theta_a_max", "max |θa|"), ("ja_hat", "Ĵa"), ("delta_hat", "δ̂")):
+        ax[2, 0].plot(t, telemetry[name], lw=0.8, label=label)
+    ax[2, 0].set_ylabel("y⁽ⁿ⁾ units (m/s²)")
+    ax[2, 0].legend(loc="upper right", fontsize=8)
+    faults = np.asarray(telemetry["faults"], dtype=int)
+    seen = [(name, bit) for name, bit in fault_bits.items() if np.any(faults & bit)]
+    for row, (name, bit) in enumerate(seen):
+        ax[3, 0].plot(t, np.where(faults & bit, row, np.nan), lw=4, solid_capstyle="butt", color="tab:red")
+    ax[3, 0].set_yticks(range(len(seen)), [name for name, _ in seen])
+    ax[3, 0].set_ylim(-0.5, max(len(seen), 1) - 0.5)
+    if not seen:
+        ax[3, 0].annotate("no fault", (0.5, 0.5), xycoords="axes fraction", ha="center", va="center", fontsize=9)
+    ax[3, 0].set_ylabel("faults")
+    ax[3, 0].set_xlabel("t = period · ts (s)")
+    return fig
+
+
+def monitor_window():
+    """it3gen monitor's live window: a function ``draw(telemetry, title, fault_bits)`` that shows
+    :func:`monitor_figure` and draws it again on each call, when there is a display and an interactive
+    backend (this module otherwise draws with Agg); None when there is none. Call it from the main thread."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return None
+    for backend in ("QtAgg", "TkAgg", "GTK3Agg"):
+        try:
+            plt.switch_backend(backend)
+            break
+        except (ImportError, RuntimeError):
+            continue
+    else:
+        return None
+    shown = []
+
+    def draw(telemetry: dict, title: str, fault_bits: dict[str, int]) -> None:
+        fig = monitor_figure(telemetry, title, fault_bits, shown[0] if shown else None)
+        if not shown:
+            shown.append(fig)
+            fig.show()
+        fig.canvas.draw_idle()
+        fig.canvas.flush_events()
+
+    return draw

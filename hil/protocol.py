@@ -47,12 +47,15 @@ class MsgType(enum.IntEnum):
     PARAM_WRITE = 0x06
     PARAM_COMMIT = 0x07
     INFO = 0x08
+    RADIO_SEND = 0x0A     # laptop -> radio bridge: one 32-byte radio payload for the robot (docs/protocol.md §10)
     ACK = 0x80
     CTRL = 0x81
     PARAM_DATA = 0x85
     INFO_REPLY = 0x88
     LOG = 0x89
     TELEM = 0x8A     # the robot application's telemetry (firmware/apps/patrol_robot/telemetry.h)
+    RADIO_RECV = 0x8B     # radio bridge -> laptop: one 32-byte radio payload received from the robot, as received
+    BRIDGE_STATUS = 0x8C  # radio bridge -> laptop, every 500 ms: BridgeStatus
 
 
 MEAS, START, STOP, RESET = MsgType.MEAS, MsgType.START, MsgType.STOP, MsgType.RESET
@@ -476,6 +479,30 @@ def unpack_telem(payload: bytes) -> dict:
     """A TELEM payload as a dict of TELEM_FIELDS."""
     values = _unpack_exact(_TELEM, payload, "TELEM")
     return dict(zip(TELEM_FIELDS, values))
+
+
+@dataclass(frozen=True)
+class BridgeStatus:
+    """The radio bridge's BRIDGE_STATUS payload (15 bytes, little-endian)."""
+    radio_status: int       # i8: 0 = radio initialised, else the nrf24l01_init error
+    received: int           # u32: radio payloads received from the robot
+    dropped: int            # u32: payloads the bridge dropped (docs/protocol.md §10 says which)
+    acks_queued: int        # u32: RADIO_SEND payloads queued as ACK payloads
+    serial_rx_errors: int   # u16: frames from the laptop the bridge's receiver dropped
+
+
+_BRIDGE_STATUS = struct.Struct("<bIIIH")
+BRIDGE_STATUS_BYTES = _BRIDGE_STATUS.size
+assert BRIDGE_STATUS_BYTES == 15
+
+
+def pack_bridge_status(status: BridgeStatus) -> bytes:
+    return _BRIDGE_STATUS.pack(status.radio_status, status.received, status.dropped, status.acks_queued,
+                               status.serial_rx_errors)
+
+
+def unpack_bridge_status(payload: bytes) -> BridgeStatus:
+    return BridgeStatus(*_unpack_exact(_BRIDGE_STATUS, payload, "BRIDGE_STATUS"))
 
 
 def pack_log(text: str) -> bytes:
