@@ -28,13 +28,15 @@ Python API (``it3gen robot-sim`` uses it in a thread)::
 is None or the reason the run failed (a command not acknowledged or refused,
 no frame at all, the port gone).
 
-Counting. ``frames``: radio payloads that arrived valid (every type).
-``lost``: the gaps in the robot's payload seq (it counts every payload it
-sends, mod 65536), so a payload that arrived with a bad CRC is lost too;
+Counting (docs/protocol.md §9: TELEM's seq counts the robot's telemetry
+payloads, mod 65536; an ACK or PARAM_DATA carries its command's seq).
+``frames``: radio payloads that arrived valid (every type), ``telemetry``
+the TELEMs among them. ``lost``: the gaps in TELEM's seq, so a TELEM that
+arrived with a bad CRC is lost too;
 ``crc_errors``: the payloads whose radio CRC failed (``invalid_payloads``
 those refused by another check), the serial decoder's errors apart in
-``serial_errors``. ``link_quality``: frames / (frames + lost) over the last
-2 s. A command's ``attempts`` is the number of RADIO_SEND frames that carried
+``serial_errors``. ``link_quality``: telemetry / (telemetry + lost) over the
+last 2 s. A command's ``attempts`` is the number of RADIO_SEND frames that carried
 it; ``retries`` is the sum of attempts - 1.
 """
 
@@ -253,11 +255,12 @@ class Monitor:
         self.command_timeout_s = command_timeout_s
         self.next_seq = random.randrange(0x10000) if first_seq is None else first_seq & 0xFFFF
         self.frames = 0                    # radio payloads that arrived valid
-        self.lost = 0                      # gaps in the robot's seq
+        self.telemetry_frames = 0          # the TELEMs among them
+        self.lost = 0                      # gaps in TELEM's seq
         self.crc_errors = 0                # radio payloads whose CRC failed
         self.invalid_payloads = 0          # radio payloads refused by another check, bad BRIDGE_STATUS frames
-        self.seq_restarts = 0              # the robot's seq jumped back (it reset): not counted as lost
-        self.last_robot_seq: int | None = None
+        self.seq_restarts = 0              # TELEM's seq jumped back (the robot reset): not counted as lost
+        self.last_telem_seq: int | None = None
         self.last_faults = 0
         self.telemetry: list[tuple] = []   # rows of CSV_COLUMNS
         self.commands: list[dict] = []     # one entry per radio command sent: monitor.json's "commands"
@@ -295,30 +298,34 @@ class Monitor:
             else:
                 self.invalid_payloads += 1
             return
+        self.frames += 1
+        if isinstance(msg, radio.Telem):
+            self._count_telem(seq, now)
+            self._telem(seq, msg)
+        elif self._pending is not None and self._pending.answer is None and self._answers(seq, msg):
+            self._pending.answer = msg
+
+    def _count_telem(self, seq: int, now: float) -> None:
+        """TELEM's seq: a gap is that many telemetry payloads lost."""
         gap = 0
-        if self.last_robot_seq is not None:
-            step = (seq - self.last_robot_seq) & 0xFFFF
+        if self.last_telem_seq is not None:
+            step = (seq - self.last_telem_seq) & 0xFFFF
             if step == 0 or step >= 0x8000:        # the same payload again, or the robot reset
                 self.seq_restarts += step != 0
             else:
                 gap = step - 1
-        self.last_robot_seq = seq
-        self.frames += 1
+        self.last_telem_seq = seq
+        self.telemetry_frames += 1
         self.lost += gap
         self._window.append((now, 1, gap))
-        if isinstance(msg, radio.Telem):
-            self._telem(seq, msg)
-        elif self._pending is not None and self._pending.answer is None and self._answers(msg):
-            self._pending.answer = msg
 
-    def _answers(self, msg: radio.Message) -> bool:
-        """Whether ``msg`` answers the command pending: an ACK naming its type and seq, or for a PARAM_READ
-        the PARAM_DATA of its offset and length (the robot's header seq counts its own payloads, so a
-        PARAM_DATA is known by what it holds; one command is pending at a time)."""
+    def _answers(self, seq: int, msg: radio.Message) -> bool:
+        """Whether ``msg`` (header ``seq``) answers the command pending: an ACK naming its type and seq, or
+        for a PARAM_READ the PARAM_DATA with its seq, offset and length."""
         p = self._pending
         if isinstance(msg, radio.Ack):
             return msg.acked_type == p.request.TYPE and msg.acked_seq == p.seq
-        return (isinstance(msg, radio.ParamData) and isinstance(p.request, radio.ParamRead)
+        return (isinstance(msg, radio.ParamData) and isinstance(p.request, radio.ParamRead) and seq == p.seq
                 and (msg.offset, len(msg.data)) == (p.request.offset, p.request.length))
 
     def _telem(self, seq: int, m: radio.Telem) -> None:
@@ -329,7 +336,7 @@ class Monitor:
                                m.rate, m.faults, m.misses))
 
     def link_quality(self, now: float | None = None) -> float | None:
-        """frames / (frames + lost) over the last 2 s; None when nothing came in that time."""
+        """TELEMs received / (received + lost) over the last 2 s; None when none came in that time."""
         now = time.monotonic() if now is None else now
         while self._window and self._window[0][0] < now - QUALITY_WINDOW_S:
             self._window.popleft()
@@ -499,10 +506,12 @@ class Monitor:
         answered = [e for e in self.commands if e["status"] not in ("timeout", "interrupted", "pending")]
         counters = self.link.decoder.counters()
         counters.pop("frames_ok")
-        quality_all = self.frames / (self.frames + self.lost) if self.frames + self.lost else None
+        telem = self.telemetry_frames
+        quality_all = telem / (telem + self.lost) if telem + self.lost else None
         return {
             "port": self.link.url, "duration": elapsed, "stopped_by": stopped_by, "failed": failed,
-            "ts": self.ts, "frames": self.frames, "lost": self.lost, "crc_errors": self.crc_errors,
+            "ts": self.ts, "frames": self.frames, "telemetry_frames": self.telemetry_frames, "lost": self.lost,
+            "crc_errors": self.crc_errors,
             "invalid_payloads": self.invalid_payloads, "seq_restarts": self.seq_restarts,
             "serial_errors": counters, "link_quality": self.link_quality(), "link_quality_overall": quality_all,
             "telemetry_rows": len(self.telemetry), "telemetry_units": dict(zip(CSV_COLUMNS, CSV_UNITS)),

@@ -1,7 +1,8 @@
 """it3gen monitor (hil/monitor.py, docs/monitor.md) against a fake radio bridge on a TCP socket.
 
 The fake plays the bridge and the robot behind it: it sends the robot's payloads (TELEM, the answers to
-commands) in RADIO_RECV frames, one per slot, the robot's seq counting every payload; it leaves some out
+commands) in RADIO_RECV frames, one per slot, TELEM's seq counting the telemetry payloads and an answer
+carrying its command's seq (docs/protocol.md §9); it leaves some TELEMs out
 (lost on the air), corrupts one's radio CRC, sends one serial frame with a bad CRC and BRIDGE_STATUS
 frames; it answers each RADIO_SEND with a serial ACK and, after a delay, with the robot's ACK or
 PARAM_DATA payload, for some commands only from their 2nd attempt on, for others never. It records
@@ -69,14 +70,14 @@ class FakeBridge(threading.Thread):
         self.staged = bytearray(len(self.image))
         # the record
         self.valid_sent = 0          # radio payloads sent intact
-        self.lost = 0                # robot seqs that never arrived intact (dropped or corrupted)
+        self.lost = 0                # TELEM seqs that never arrived intact (dropped or corrupted)
         self.telem_sent: list[tuple[int, R.Telem]] = []
         self.attempts: dict[tuple[str, int], int] = {}       # (message class name, seq) -> RADIO_SEND frames
         self.answered: set[tuple[str, int]] = set()
         self.last_status: P.BridgeStatus | None = None
         self.connected = threading.Event()
         self.done = threading.Event()            # every TELEM sent
-        self._answers: list[tuple[float, R.Message]] = []
+        self._answers: list[tuple[float, int, R.Message]] = []     # (due, the command's seq, answer)
         self._halt = threading.Event()
 
     def stop(self) -> None:
@@ -87,8 +88,11 @@ class FakeBridge(threading.Thread):
     def _frame(self, type_: int, payload: bytes) -> None:
         self.conn.sendall(P.encode(P.Frame(type_, 0, payload)))
 
-    def _robot_payload(self, msg: R.Message, lost: bool = False, corrupt: bool = False) -> None:
-        seq, self.robot_seq = self.robot_seq, (self.robot_seq + 1) & 0xFFFF
+    def _robot_payload(self, msg: R.Message, seq: int | None = None, lost: bool = False,
+                       corrupt: bool = False) -> None:
+        """A TELEM (seq None: the next telemetry seq) or an answer (its command's seq)."""
+        if seq is None:
+            seq, self.robot_seq = self.robot_seq, (self.robot_seq + 1) & 0xFFFF
         if lost or corrupt:
             self.lost += 1
         if lost:
@@ -120,7 +124,7 @@ class FakeBridge(threading.Thread):
             if isinstance(msg, R.ParamWrite):
                 self.staged[msg.offset:msg.offset + len(msg.data)] = msg.data
             answer = R.Ack(msg.TYPE, seq, P.AckStatus.OK)
-        self._answers.append((time.monotonic() + self.delay_s, answer))
+        self._answers.append((time.monotonic() + self.delay_s, seq, answer))
 
     def run(self) -> None:
         self.server.settimeout(10)
@@ -148,7 +152,7 @@ class FakeBridge(threading.Thread):
             due = [a for a in self._answers if a[0] <= now]
             if due:                                          # an answer takes the robot's next slot
                 self._answers.remove(due[0])
-                self._robot_payload(due[0][1])
+                self._robot_payload(due[0][2], seq=due[0][1])
             elif i < self.telems:
                 if i in self.statuses:
                     self.last_status = self.statuses[i]
@@ -200,11 +204,11 @@ def test_counts_telemetry_commands_and_files_match_the_fake(bridge, tmp_path):
 
     # what arrived, against what the fake sent
     assert s["failed"] is None and s["stopped_by"] == "duration"
-    assert s["frames"] == fake.valid_sent
+    assert s["frames"] == fake.valid_sent and s["telemetry_frames"] == len(fake.telem_sent)
     assert s["lost"] == fake.lost == 4                     # 3 dropped + 1 with a bad CRC
     assert s["crc_errors"] == 1 and s["invalid_payloads"] == 0 and s["seq_restarts"] == 0
     assert s["serial_errors"]["crc_errors"] == 1 and sum(s["serial_errors"].values()) == 1
-    assert s["link_quality_overall"] == fake.valid_sent / (fake.valid_sent + 4)
+    assert s["link_quality_overall"] == len(fake.telem_sent) / (len(fake.telem_sent) + 4)
     assert s["bridge"]["status"] == vars(fake.last_status) and s["bridge"]["radio_send_refused"] == {}
 
     # the commands: one entry per radio message, attempts as the fake counted them
