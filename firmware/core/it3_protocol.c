@@ -41,7 +41,7 @@ uint32_t it3p_get_u32(const uint8_t *p)
 
 /* Table-free byte-wise form of the MSB-first CRC with polynomial 0x1021
  * (x^16 + x^12 + x^5 + 1): no RAM, a handful of shifts per byte. */
-static uint16_t crc16_update(uint16_t crc, const uint8_t *data, size_t n)
+uint16_t it3p_crc16_update(uint16_t crc, const uint8_t *data, size_t n)
 {
     size_t i;
     for (i = 0; i < n; i++) {
@@ -54,7 +54,7 @@ static uint16_t crc16_update(uint16_t crc, const uint8_t *data, size_t n)
 
 uint16_t it3p_crc16(const uint8_t *data, size_t n)
 {
-    return crc16_update(0xFFFFu, data, n);
+    return it3p_crc16_update(0xFFFFu, data, n);
 }
 
 /* ---- COBS encoder over up to three concatenated segments ---------------- */
@@ -148,8 +148,8 @@ static int frame_src(const it3p_frame_t *f, uint8_t hdr[IT3P_HEADER_BYTES], uint
     hdr[0] = (uint8_t)IT3P_VERSION;
     hdr[1] = f->type;
     it3p_put_u16(&hdr[2], f->seq);
-    c = crc16_update(0xFFFFu, hdr, IT3P_HEADER_BYTES);
-    c = crc16_update(c, f->payload, f->len);
+    c = it3p_crc16_update(0xFFFFu, hdr, IT3P_HEADER_BYTES);
+    c = it3p_crc16_update(c, f->payload, f->len);
     it3p_put_u16(crc, c);
     s->p[0] = hdr; s->n[0] = IT3P_HEADER_BYTES;
     s->p[1] = f->payload; s->n[1] = f->len;

@@ -112,6 +112,8 @@ size_t it3p_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap);
 int it3p_cobs_decode(uint8_t *buf, size_t n, size_t *out_n);
 
 uint16_t it3p_crc16(const uint8_t *data, size_t n);
+/* The same CRC continued over n more bytes (it3p_crc16(d, n) = it3p_crc16_update(0xFFFF, d, n)). */
+uint16_t it3p_crc16_update(uint16_t crc, const uint8_t *data, size_t n);
 void it3p_put_u16(uint8_t *p, uint16_t v); void it3p_put_u32(uint8_t *p, uint32_t v);
 uint16_t it3p_get_u16(const uint8_t *p); uint32_t it3p_get_u32(const uint8_t *p);
 

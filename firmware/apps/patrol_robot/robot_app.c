@@ -87,7 +87,11 @@ static uint32_t g_overflows;
 static uint32_t g_run_start;          /* the period the run started in: the reference's period 0 */
 static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_AMPLITUDE) */
 #if ROBOT_RADIO
+#define IMAGE_CRC_AT (IT3_EXPORT_BYTES - 2u)      /* the image's checksum: its last two bytes, LE */
 static uint8_t g_staged[IT3_EXPORT_BYTES];        /* PARAM_WRITE's bytes, applied by PARAM_COMMIT */
+static IT3_STATE_T g_snapshot;        /* the controller's state at the last PARAM_READ of offset 0 */
+static uint16_t g_snapshot_crc;       /* its image's checksum over bytes [0, g_snapshot_crc_at) */
+static uint16_t g_snapshot_crc_at;
 #endif
 
 /* ---- helpers ----------------------------------------------------------------------- */
@@ -146,12 +150,40 @@ static uint32_t q8_of(int32_t q, int8_t frac)
     return v > 0xFFFF ? 0xFFFFu : (uint32_t)v;
 }
 
+/* PARAM_READ reads a snapshot, so that a run's image, read a chunk at a time while the parameters
+ * move, is still one image that matches its checksum.  Offset 0 takes it (a copy of the state);
+ * its checksum is then accumulated a chunk per radio slot (all at once it would cost ~17,000
+ * cycles on the AVR), and finished at once only if its bytes are asked for before. */
+static void snapshot_take(void)
+{
+    g_snapshot = g_ctl;
+    g_snapshot_crc = 0xFFFFu;
+    g_snapshot_crc_at = 0u;
+}
+
+static void snapshot_crc_advance(uint16_t n)
+{
+    for (; n != 0u && g_snapshot_crc_at < IMAGE_CRC_AT; n--) {
+        const uint8_t byte = IT3_EXPORT_BYTE(&g_snapshot, g_snapshot_crc_at);
+        g_snapshot_crc = it3p_crc16_update(g_snapshot_crc, &byte, 1u);
+        g_snapshot_crc_at++;
+    }
+}
+
+static uint8_t snapshot_byte(uint16_t k)
+{
+    if (k < IMAGE_CRC_AT) return IT3_EXPORT_BYTE(&g_snapshot, k);
+    snapshot_crc_advance(IMAGE_CRC_AT);
+    return (uint8_t)(k == IMAGE_CRC_AT ? g_snapshot_crc & 0xFFu : g_snapshot_crc >> 8);
+}
+
 /* The radio slot of an even period: the commands, then the answer or (telemetry periods) TELEM. */
 static void radio_slot(uint8_t with_telemetry)
 {
     it3rp_telem_t t;
     uint32_t theta_max = 0u;
     uint8_t i;
+    snapshot_crc_advance(IT3RP_PARAM_CHUNK_MAX);
     if (!with_telemetry) {
         radio_link_slot(0);
         return;
@@ -185,8 +217,8 @@ static uint8_t import_status(int rc)
 }
 
 /* The laptop's commands (docs/radio.md).  START and SET_AMPLITUDE only while READY; the learned
- * parameters are read and written only while the controller is not running (between runs: a read
- * of a moving image would not match its checksum). */
+ * parameters are read at any time (from the snapshot) and written only while the controller is not
+ * running. */
 void robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
 {
     const uint8_t state = robot_status.state;
@@ -209,18 +241,19 @@ void robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
         break;
     case IT3RP_PARAM_READ:
     case IT3RP_PARAM_WRITE:
-        if (!idle) {
-            status = IT3P_ACK_BAD_STATE;
-        } else if ((uint32_t)p->offset + p->len > (uint32_t)IT3_EXPORT_BYTES) {
+        if ((uint32_t)p->offset + p->len > (uint32_t)IT3_EXPORT_BYTES) {
             status = IT3P_ACK_BAD_OFFSET;
-        } else if (c->type == IT3RP_PARAM_WRITE) {
-            for (i = 0u; i < p->len; i++) g_staged[p->offset + i] = p->data[i];
-        } else {
+        } else if (c->type == IT3RP_PARAM_READ) {
+            if (p->offset == 0u) snapshot_take();
             answer->type = IT3RP_PARAM_DATA;
             answer->body.param.offset = p->offset;
             answer->body.param.len = p->len;
-            for (i = 0u; i < p->len; i++) answer->body.param.data[i] = IT3_EXPORT_BYTE(&g_ctl, (uint16_t)(p->offset + i));
+            for (i = 0u; i < p->len; i++) answer->body.param.data[i] = snapshot_byte((uint16_t)(p->offset + i));
             return;
+        } else if (!idle) {
+            status = IT3P_ACK_BAD_STATE;
+        } else {
+            for (i = 0u; i < p->len; i++) g_staged[p->offset + i] = p->data[i];
         }
         break;
     case IT3RP_PARAM_COMMIT:
@@ -453,6 +486,9 @@ int main(void)
     robot_watchdog_kick();
     IT3_INIT(&g_ctl);
     g_overflows = IT3_OVERFLOWS(&g_ctl);
+#if ROBOT_RADIO
+    snapshot_take();                                 /* a PARAM_READ that does not start at 0 reads this */
+#endif
     if (safety_must_stop(&g_safety)) {
         robot_status.state = ROBOT_STATE_STOPPED;    /* the drivers were never enabled */
     } else {
