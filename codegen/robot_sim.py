@@ -19,14 +19,26 @@ body) and its UART (TELEM frames). The figures of ``robot.json``:
   ``stopped_at`` (when the drivers went off; null if they never did), and per
   injected fault when it was injected, detected and stopped.
 
+With ``[radio]`` (docs/radio.md) the radio bridge's firmware runs beside the
+robot's on a second virtual AVR, the air between their NRF24L01s loses
+``radio_loss`` of the packets and acknowledgements, and the monitor
+(:mod:`hil.monitor`) follows the bridge's pseudo-terminal in a thread while
+the run goes on, sending ``commands``; its files go to ``out/monitor`` and
+robot.json gains ``radio``: ``telemetry_frames_sent`` (TELEMs the robot's
+radio took), ``telemetry_frames_received`` (TELEMs the monitor decoded),
+``telemetry_received_share``, ``commands_sent``, ``commands_acked``,
+``retries``, the monitor's summary and the air's counters.
+
 A run fails (:class:`RunFailed`, exit 1) when a period overran, a fault came
-that was not injected, an injected fault did not end in a stop, or the robot
-lost the reference (``rms_e_tail`` above 5 % of ``rms_r`` with no fault injected).
+that was not injected, an injected fault did not end in a stop, the robot
+lost the reference (``rms_e_tail`` above 5 % of ``rms_r`` with no fault injected),
+or, with the radio, the monitor failed (no telemetry, a command not acknowledged).
 """
 
 from __future__ import annotations
 
 import csv
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +67,9 @@ class RobotSimOptions:
     faults: tuple[tuple[str, float], ...] = ()   # (kind, seconds) to inject
     plots: bool = True
     progress: bool = True
+    radio_loss: float = 0.0                # with [radio]: the air's loss of each packet and acknowledgement
+    radio_delay_us: float = 0.0            # ... and its delay beyond the air time
+    commands: tuple[str, ...] = ()         # the monitor's --commands (hil.monitor.parse_command)
 
 
 def fault_names(bits: int) -> list[str]:
@@ -140,13 +155,70 @@ def _write_csv(path: Path, names: list[str], rows) -> Path:
     return atomic_write(path, write)
 
 
+class RadioSession:
+    """The laptop's side of a run with [radio]: the monitor on the virtual bridge's pseudo-terminal, in a
+    thread from the moment the terminal exists (:meth:`start`, virtual_robot.run's on_pty) to the end
+    of the run (:meth:`finish`)."""
+
+    def __init__(self, config: Config, out: Path, commands: tuple[str, ...]):
+        from hil.monitor import parse_command
+        self.config, self.out = config, Path(out) / "monitor"
+        self.commands = [parse_command(c) for c in commands]     # a bad one: ValueError before the run
+        self.stop = threading.Event()
+        self.monitor = None
+        self.summary: dict | None = None
+        self._thread: threading.Thread | None = None
+
+    def start(self, pty_path: str) -> None:
+        from hil.monitor import BridgeLink, Monitor
+        self.out.mkdir(parents=True, exist_ok=True)
+        link = BridgeLink(pty_path, baudrate=self.config.radio.bridge_baud)
+        self.monitor = Monitor(link, ts=self.config.robot.ts, out_dir=self.out, fault_bits=FAULT_BITS, status=None)
+        self._thread = threading.Thread(target=self._run, name="monitor", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        self.summary = self.monitor.run(None, self.commands, self.stop)
+
+    def finish(self) -> dict:
+        """The monitor stopped, its files written; its summary (a monitor that never started: failed)."""
+        if self._thread is None:
+            return {"failed": "the virtual bridge's pseudo-terminal never opened", "frames": 0,
+                    "telemetry_frames": 0, "commands_sent": 0, "commands_acked": 0, "retries": 0}
+        self.stop.set()
+        self._thread.join(30)
+        self.monitor.link.close()
+        summary = dict(self.summary)
+        if summary.get("stopped_by") == "link" and summary["failed"] and "commands" in summary:
+            # the run ended and closed the terminal first: an end, not a failure, unless a command was cut
+            pending = [c for c in summary["commands"] if c["status"] in ("pending", "interrupted")]
+            summary["failed"] = None if not pending and not summary["skipped"] else summary["failed"]
+        return summary
+
+
+def radio_figures(monitor: dict, virtual: dict, telemetry_sent: int | None) -> dict:
+    """robot.json's ``radio``: what the robot sent, what the laptop got, the commands, the air."""
+    received = monitor.get("telemetry_frames", 0)
+    return {
+        "telemetry_frames_sent": telemetry_sent,
+        "telemetry_frames_received": received,
+        "telemetry_received_share": received / telemetry_sent if telemetry_sent else None,
+        "commands_sent": monitor.get("commands_sent", 0),
+        "commands_acked": monitor.get("commands_acked", 0),
+        "retries": monitor.get("retries", 0),
+        "air": virtual.get("radio"),
+        "monitor": monitor,
+    }
+
+
 def float_rms_e_tail(config: Config, duration: float) -> float:
     """simulate's rms_e_tail of the same design, physics and seed over ``duration``."""
     from .simulate import build_scenario, metrics, run
     return float(metrics(run(build_scenario(config, duration=duration)))["rms_e_tail"][0])
 
 
-def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOptions) -> dict:
+def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOptions,
+              bridge_image: dict | None = None) -> dict:
     """Run the built image (``build_image``: :func:`codegen.pipeline.build` with ``--app patrol-robot`` for
     the ATmega328P, its config the design config at the robot's period) on the virtual robot; writes
     robot.json, telemetry.csv and the plots into ``out`` (the virtual robot writes trace.csv and uart.bin). Raises RunFailed (with robot.json
@@ -154,8 +226,16 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
     from .virtual_robot import run as run_virtual
     out = Path(out)
     duration = options.duration if options.duration is not None else config.duration
-    virtual = run_virtual(config, Path(build_image["elf"]), duration,
-                          [f"{kind}@{at!r}" for kind, at in options.faults], out, progress=options.progress)
+    session = RadioSession(config, out, options.commands) if bridge_image is not None else None
+    radio = {} if session is None else dict(bridge_elf=bridge_image["elf"], radio_loss=options.radio_loss,
+                                            radio_delay_us=options.radio_delay_us, radio_seed=config.robot.virtual.seed,
+                                            on_pty=session.start)
+    try:
+        virtual = run_virtual(config, Path(build_image["elf"]), duration,
+                              [f"{kind}@{at!r}" for kind, at in options.faults], out, progress=options.progress,
+                              **radio)
+    finally:
+        monitor = session.finish() if session is not None else None
     trace = virtual.trace
     summary = {"T": duration, "ts": config.ts, **figures(trace, config.ts, config.robot.microsteps, options.faults)}
     summary["float_rms_e_tail"] = float_rms_e_tail(config, duration)
@@ -164,6 +244,8 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
     summary["telemetry_errors"] = counters
     summary["virtual_robot"] = virtual.summary
     summary["image"] = {k: build_image[k] for k in ("target", "flash_bytes", "ram_bytes", "stack_reserve")}
+    if monitor is not None:
+        summary["radio"] = radio_figures(monitor, virtual.summary, _telemetry_sent(trace))
 
     _write_csv(out / "telemetry.csv", ["seq", *TELEM_FIELDS], ([f["seq"], *(f[n] for n in TELEM_FIELDS)]
                                                                  for f in frames))
@@ -171,7 +253,7 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
         from .plots import robot_figures, save_png
         for name, fig in robot_figures(trace, summary).items():
             save_png(fig, out / f"{name}.png")
-    why = failure(summary, options.faults)
+    why = failure(summary, options.faults) or (monitor or {}).get("failed")
     summary["failed"] = why
     write_json(out / "robot.json", summary)
     if why:
