@@ -6,7 +6,11 @@ simavr's ATmega328P at 16 MHz runs the firmware cycle-exact, and between its run
 :data:`SUBSTEP` simulated seconds) the program moves the robot: two steppers with a torque model
 that loses steps, the body's longitudinal dynamics (the config's plant, generated to C here by
 casadi, the rotors' inertia added through the wheels), the Sharp rangefinders on the ADC, the
-MPU6050 on TWI, the UART to the host, and the faults of :data:`FAULT_KINDS`.
+MPU6050 on TWI, the UART to the host, the NRF24L01 radio on the SPI, and the faults of
+:data:`FAULT_KINDS`.  With a bridge ELF a second ATmega328P runs the radio bridge in lockstep, its
+NRF24L01 joined to the robot's through a lossy air (``radio_loss``, ``radio_delay_us``,
+``radio_seed``), its UART on a pseudo-terminal whose path :func:`run` hands to ``on_pty`` as soon
+as it exists (so ``it3gen monitor --port PATH`` can follow the run).
 
 This module generates the plant's C (:func:`plant_source`), builds the program (:func:`build`,
 cached by the hash of its sources like the compiled simulation engine, :mod:`codegen.engine`),
@@ -17,7 +21,8 @@ The program's command line (:func:`command` builds it)::
 
     vrobot ELF --params FILE --duration S [--disturbance FILE] [--trace FILE] [--status-addr ADDR]
            [--hang-addr ADDR] [--fault KIND@S]... [--uart-out FILE] [--uart-port PORT]
-           [--uart-wait S] [--quiet]
+           [--uart-wait S] [--quiet] [--bridge ELF [--bridge-pty FILE] [--bridge-uart-out FILE]]
+           [--radio-loss P] [--radio-delay-us D] [--radio-seed S]
 
 Units of ``[robot.virtual]`` as this module reads them: holding_torque N m, rotor_inertia kg m^2,
 pull_out_speed rad/s of the rotor, motor_damping N m s/rad, slope degrees, range_noise V,
@@ -36,7 +41,7 @@ import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 import casadi as ca
 import numpy as np
@@ -50,7 +55,7 @@ from .plants import PLANT_MODELS, Plant
 from .progress import Progress
 
 #: What ``--fault KIND@SECONDS`` can inject (hil/vrobot/vrobot_faults.h says what each does).
-FAULT_KINDS = ("imu", "range", "steps", "obstacle", "watchdog")
+FAULT_KINDS = ("imu", "range", "steps", "obstacle", "watchdog", "radio")
 
 #: The trace's columns, in order (hil/vrobot/vrobot_main.c writes them).
 TRACE_COLUMNS = ("t", "period", "position_true", "velocity_true", "position_commanded", "lost_microsteps",
@@ -65,6 +70,8 @@ AVR_DATA_OFFSET = 0x800000      # avr-nm's addresses of the data space
 STATUS_SYMBOL = "robot_status"
 HANG_SYMBOL = "__stop_program"
 PLANT_FUNCTIONS = ("vrobot_plant_rhs", "vrobot_plant_input_gain")
+PTY_MESSAGE = "vrobot: bridge uart on "             # stderr, once the bridge's pty is open
+BRIDGE_PTY_FILE, BRIDGE_UART_FILE = "bridge_pty.txt", "bridge_uart.bin"     # in out_dir
 
 
 @dataclass(frozen=True)
@@ -96,11 +103,14 @@ class VirtualRun:
     """A finished run: the trace's columns (:data:`TRACE_COLUMNS`, one row per firmware period),
     the files it wrote, and the program's summary (``simulated_s``, ``cycles``, ``lost_microsteps``,
     ``slip_microsteps`` per motor, ``watchdog_resets``, ``ended``: "duration", "crashed", "halted"
-    or "interrupted", ``speed``: simulated seconds per wall second, ...)."""
+    or "interrupted", ``speed``: simulated seconds per wall second, ``radio``: the radio link's counters,
+    ...).  With a bridge: what its UART sent (``bridge_uart_path``) and its pty's path."""
     trace: dict[str, np.ndarray]
     trace_path: Path
     uart_path: Path
     summary: dict
+    bridge_uart_path: Path | None = None
+    pty_path: str | None = None
 
 
 # ---------------------------------------------------------------- the plant's C
@@ -257,13 +267,36 @@ def firmware_symbols(elf: Path) -> dict[str, int]:
     return symbols
 
 
+def _radio_args(bridge_elf, radio_loss: float, radio_delay_us: float, radio_seed: int, out_dir: Path) -> list[str]:
+    """--bridge ... and --radio-...; ConfigError naming the option for a value out of range."""
+    checks = (("--radio-loss", radio_loss, 0.0, 1.0), ("--radio-delay-us", radio_delay_us, 0.0, 1e6))
+    for option, value, lo, hi in checks:
+        if not (isinstance(value, (int, float)) and lo <= value <= hi):
+            raise ConfigError(option, f"expected a number {lo:g} .. {hi:g}, got {value!r}")
+    if isinstance(radio_seed, bool) or not isinstance(radio_seed, int) or not 0 <= radio_seed < 2 ** 53:
+        raise ConfigError("--radio-seed", f"expected an integer >= 0, got {radio_seed!r}")
+    args = ["--radio-loss", repr(float(radio_loss)), "--radio-delay-us", repr(float(radio_delay_us)),
+            "--radio-seed", str(radio_seed)]
+    if bridge_elf is not None:
+        bridge_elf = Path(bridge_elf)
+        if not bridge_elf.is_file():
+            raise RunFailed(f"{bridge_elf}: no such bridge firmware image")
+        args += ["--bridge", str(bridge_elf), "--bridge-pty", str(out_dir / BRIDGE_PTY_FILE),
+                 "--bridge-uart-out", str(out_dir / BRIDGE_UART_FILE)]
+    return args
+
+
 def command(config, elf: str | os.PathLike, duration: float, faults: Iterable[Fault | str], out_dir: Path,
-            uart_port: int | None = None, uart_wait: float = 0.0,
-            progress: bool = True) -> tuple[list[str], Path, Path]:
-    """The program's command line for this run, with its inputs written into out_dir: (argv, trace, uart)."""
+            uart_port: int | None = None, uart_wait: float = 0.0, progress: bool = True,
+            bridge_elf: str | os.PathLike | None = None, radio_loss: float = 0.0, radio_delay_us: float = 0.0,
+            radio_seed: int = 1) -> tuple[list[str], Path, Path]:
+    """The program's command line for this run, with its inputs written into out_dir: (argv, trace, uart).
+    With bridge_elf the bridge runs too: its UART's bytes go to out_dir/BRIDGE_UART_FILE, its pty's path to
+    out_dir/BRIDGE_PTY_FILE (and to stderr, PTY_MESSAGE)."""
     elf = Path(elf)
     if not elf.is_file():
         raise RunFailed(f"{elf}: no such firmware image")
+    radio = _radio_args(bridge_elf, radio_loss, radio_delay_us, radio_seed, Path(out_dir))
     faults = [f if isinstance(f, Fault) else parse_fault(f) for f in faults]
     plant = plant_of(config)
     params = robot_params(config, plant)
@@ -292,24 +325,35 @@ def command(config, elf: str | os.PathLike, duration: float, faults: Iterable[Fa
         argv += ["--uart-port", str(uart_port), "--uart-wait", repr(float(uart_wait))]
     if not progress:
         argv.append("--quiet")
-    return argv, trace_path, uart_path
+    return argv + radio, trace_path, uart_path
 
 
 # ---------------------------------------------------------------- running it
 
 def run(config, elf: str | os.PathLike, duration: float, faults: Iterable[Fault | str], out_dir: str | os.PathLike,
-        progress: bool = True) -> VirtualRun:
+        progress: bool = True, bridge_elf: str | os.PathLike | None = None, radio_loss: float = 0.0,
+        radio_delay_us: float = 0.0, radio_seed: int = 1, on_pty: Callable[[str], None] | None = None) -> VirtualRun:
     """Run the firmware ``elf`` on the virtual robot for ``duration`` simulated seconds with these faults;
-    the trace, the UART's bytes and the program's inputs go to out_dir."""
-    argv, trace_path, uart_path = command(config, elf, duration, faults, Path(out_dir), progress=progress)
+    the trace, the UART's bytes and the program's inputs go to out_dir.  With ``bridge_elf`` the bridge runs
+    beside it, and ``on_pty(path)`` is called (from this thread, while the run goes on) once the bridge's
+    pseudo-terminal is open: a reader the caller starts there sees its bytes live; ``radio_loss`` (0 .. 1),
+    ``radio_delay_us`` and ``radio_seed`` set the air between the two radios."""
+    argv, trace_path, uart_path = command(config, elf, duration, faults, Path(out_dir), progress=progress,
+                                          bridge_elf=bridge_elf, radio_loss=radio_loss, radio_delay_us=radio_delay_us,
+                                          radio_seed=radio_seed)
     bar = Progress(max(1, int(round(duration * 1000))), "robot-sim", unit="ms simulated", enabled=progress)
     other: list[str] = []
+    pty_path = None
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for line in proc.stderr:
             fields = line.split()
             if len(fields) == 3 and fields[0] == "progress":
                 bar.update(int(float(fields[1]) * 1000))
+            elif line.startswith(PTY_MESSAGE) and pty_path is None:
+                pty_path = line[len(PTY_MESSAGE):].strip()
+                if on_pty is not None:
+                    on_pty(pty_path)
             else:
                 other.append(line.rstrip())
         stdout = proc.stdout.read()
@@ -331,7 +375,8 @@ def run(config, elf: str | os.PathLike, duration: float, faults: Iterable[Fault 
     bar.update(bar.total)
     bar.close()
     summary["messages"] = other
-    return VirtualRun(read_trace(trace_path), trace_path, uart_path, summary)
+    bridge_uart = Path(out_dir) / BRIDGE_UART_FILE if bridge_elf is not None else None
+    return VirtualRun(read_trace(trace_path), trace_path, uart_path, summary, bridge_uart, pty_path)
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:

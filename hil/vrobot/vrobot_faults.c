@@ -6,7 +6,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-static const char *const kind_names[VROBOT_FAULT_KINDS] = {"imu", "range", "steps", "obstacle", "watchdog"};
+static const char *const kind_names[VROBOT_FAULT_KINDS] = {"imu", "range", "steps", "obstacle", "watchdog",
+                                                           "radio"};
 
 int vrobot_faults_add(vrobot_faults_t *f, const char *text, char *err, size_t err_len)
 {
@@ -30,8 +31,8 @@ int vrobot_faults_add(vrobot_faults_t *f, const char *text, char *err, size_t er
         f->n++;
         return 0;
     }
-    snprintf(err, err_len, "--fault %s: expected KIND@SECONDS, KIND one of imu, range, steps, obstacle, watchdog",
-             text);
+    snprintf(err, err_len, "--fault %s: expected KIND@SECONDS, KIND one of imu, range, steps, obstacle, watchdog, "
+             "radio", text);
     return -1;
 }
 

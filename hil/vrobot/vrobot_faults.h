@@ -7,7 +7,9 @@
  *   obstacle  an object appears in front of the obstacle rangefinder
  *   watchdog  the firmware hangs (interrupts off, the CPU parked in avr-libc's __stop_program) so
  *             that only its watchdog can reset it
- * imu, range and obstacle last to the end of the run.
+ *   radio     the robot's NRF24L01 is unplugged: it stops answering on SPI (MISO reads 0x00),
+ *             sending and hearing; its IRQ stays high
+ * imu, range, obstacle and radio last to the end of the run.
  */
 #ifndef VROBOT_FAULTS_H
 #define VROBOT_FAULTS_H
@@ -19,7 +21,7 @@
 #define VROBOT_JAM_SECONDS 0.3
 
 typedef enum { VROBOT_FAULT_IMU, VROBOT_FAULT_RANGE, VROBOT_FAULT_STEPS, VROBOT_FAULT_OBSTACLE,
-               VROBOT_FAULT_WATCHDOG, VROBOT_FAULT_KINDS } vrobot_fault_kind_t;
+               VROBOT_FAULT_WATCHDOG, VROBOT_FAULT_RADIO, VROBOT_FAULT_KINDS } vrobot_fault_kind_t;
 
 typedef struct {
     vrobot_fault_kind_t kind;

@@ -32,8 +32,7 @@ static uint64_t next(vrobot_noise_t *n)
     return result;
 }
 
-/* Uniform in (0, 1]: never 0, so the logarithm below is finite. */
-static double uniform(vrobot_noise_t *n)
+double vrobot_noise_uniform(vrobot_noise_t *n)
 {
     return ((double)(next(n) >> 11) + 1.0) * 0x1.0p-53;
 }
@@ -53,8 +52,8 @@ double vrobot_noise_normal(vrobot_noise_t *n)
         n->has_spare = 0;
         return n->spare;
     }
-    const double r = sqrt(-2.0 * log(uniform(n)));
-    const double a = 2.0 * VROBOT_PI * uniform(n);
+    const double r = sqrt(-2.0 * log(vrobot_noise_uniform(n)));
+    const double a = 2.0 * VROBOT_PI * vrobot_noise_uniform(n);
     n->spare = r * sin(a);
     n->has_spare = 1;
     return r * cos(a);

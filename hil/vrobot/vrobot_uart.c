@@ -1,5 +1,5 @@
 /* The UART link (vrobot_uart.h). */
-#define _POSIX_C_SOURCE 200809L   /* sockets, poll, nanosleep */
+#define _DEFAULT_SOURCE           /* sockets, poll, nanosleep, openpty, cfmakeraw */
 #include "vrobot_uart.h"
 
 #include <arpa/inet.h>
@@ -7,8 +7,11 @@
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <pty.h>
+#include <stdio.h>
 #include <string.h>
 #include <sys/socket.h>
+#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -17,6 +20,7 @@
 #define VROBOT_UCSR0B 0xC1u       /* ATmega328P data-space address */
 #define VROBOT_RXEN0 4u
 #define CLOSE_WAIT_MS 2000        /* at most, to send the last bytes to the host */
+#define PTY_CLOSE_WAIT_MS 200     /* the same into a pty (whose reader may never come) */
 
 static void to_host(struct avr_irq_t *irq, uint32_t value, void *param)
 {
@@ -47,11 +51,12 @@ static int non_blocking(int fd)
     return flags < 0 ? -1 : fcntl(fd, F_SETFL, flags | O_NONBLOCK);
 }
 
-int vrobot_uart_attach(vrobot_uart_t *u, avr_t *avr, const char *out_path, int port, char *err, size_t err_len)
+int vrobot_uart_attach(vrobot_uart_t *u, avr_t *avr, const char *out_option, const char *out_path, int port,
+                       char *err, size_t err_len)
 {
     memset(u, 0, sizeof *u);
     u->avr = avr;
-    u->listen_fd = u->client_fd = -1;
+    u->listen_fd = u->client_fd = u->pty_slave_fd = -1;
     uint32_t flags = 0;                               /* no console printing, no sleeping on polls */
     avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
     u->input = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
@@ -60,7 +65,7 @@ int vrobot_uart_attach(vrobot_uart_t *u, avr_t *avr, const char *out_path, int p
     if (out_path) {
         u->out = fopen(out_path, "wb");
         if (!u->out) {
-            snprintf(err, err_len, "--uart-out %s: %s", out_path, strerror(errno));
+            snprintf(err, err_len, "%s %s: %s", out_option, out_path, strerror(errno));
             return -1;
         }
     }
@@ -84,6 +89,58 @@ int vrobot_uart_attach(vrobot_uart_t *u, avr_t *avr, const char *out_path, int p
     fprintf(stderr, "vrobot: uart on 127.0.0.1:%u\n", (unsigned)ntohs(addr.sin_port));
     fflush(stderr);
     return 0;
+}
+
+int vrobot_uart_attach_pty(vrobot_uart_t *u, avr_t *avr, const char *out_option, const char *out_path,
+                           const char *path_file, char *err, size_t err_len)
+{
+    char name[256], tmp[4096];
+    int master, slave;
+    struct termios raw;
+    if (vrobot_uart_attach(u, avr, out_option, out_path, -1, err, err_len))
+        return -1;
+    if (openpty(&master, &slave, name, NULL, NULL) < 0) {
+        snprintf(err, err_len, "--bridge-pty: no pseudo-terminal: %s", strerror(errno));
+        return -1;
+    }
+    u->client_fd = master;
+    u->pty_slave_fd = slave;
+    int failed = tcgetattr(slave, &raw) < 0;
+    if (!failed) {
+        cfmakeraw(&raw);                              /* no echo, no line editing, 8 bits through */
+        failed = tcsetattr(slave, TCSANOW, &raw) < 0 || non_blocking(master) < 0;
+    }
+    if (failed) {
+        snprintf(err, err_len, "--bridge-pty: cannot make %s raw: %s", name, strerror(errno));
+        return -1;
+    }
+    snprintf(tmp, sizeof tmp, "%s.tmp", path_file);
+    FILE *f = fopen(tmp, "w");
+    if (!f || fprintf(f, "%s\n", name) < 0 || fclose(f) || rename(tmp, path_file)) {
+        snprintf(err, err_len, "--bridge-pty %s: %s", path_file, strerror(errno));
+        return -1;
+    }
+    fprintf(stderr, "vrobot: bridge uart on %s\n", name);
+    fflush(stderr);
+    return 0;
+}
+
+/* The host's bytes: a socket's (a closed one: -1, errno 0) or the pty's; -1 with EAGAIN when none. */
+static ssize_t host_read(vrobot_uart_t *u, uint8_t *buf, size_t n)
+{
+    if (u->pty_slave_fd >= 0)
+        return read(u->client_fd, buf, n);
+    const ssize_t got = recv(u->client_fd, buf, n, 0);
+    if (got == 0)
+        errno = 0;
+    return got == 0 ? -1 : got;
+}
+
+static ssize_t host_write(vrobot_uart_t *u, const uint8_t *buf, size_t n)
+{
+    if (u->pty_slave_fd >= 0)
+        return write(u->client_fd, buf, n);
+    return send(u->client_fd, buf, n, MSG_NOSIGNAL);
 }
 
 static void accept_client(vrobot_uart_t *u)
@@ -129,20 +186,20 @@ void vrobot_uart_service(vrobot_uart_t *u)
     }
     const size_t room = sizeof u->from_host - u->from_host_start - u->from_host_len;
     if (room) {
-        const ssize_t got = recv(u->client_fd, u->from_host + u->from_host_start + u->from_host_len, room, 0);
+        const ssize_t got = host_read(u, u->from_host + u->from_host_start + u->from_host_len, room);
         if (got > 0) {
             u->from_host_len += (size_t)got;
-        } else if (got == 0 || (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
+        } else if (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR && u->pty_slave_fd < 0) {
             drop_client(u);                           /* the host hung up */
             return;
         }
     }
     if (u->to_host_len) {
-        const ssize_t sent = send(u->client_fd, u->to_host, u->to_host_len, MSG_NOSIGNAL);
+        const ssize_t sent = host_write(u, u->to_host, u->to_host_len);
         if (sent > 0) {
             memmove(u->to_host, u->to_host + sent, u->to_host_len - (size_t)sent);
             u->to_host_len -= (size_t)sent;
-        } else if (sent < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) {
+        } else if (sent < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR && u->pty_slave_fd < 0) {
             drop_client(u);
         }
     }
@@ -166,7 +223,8 @@ void vrobot_uart_close(vrobot_uart_t *u)
 {
     if (u->client_fd >= 0) {
         struct timespec pause = {0, 1000000};
-        for (int waited = 0; u->to_host_len && u->client_fd >= 0 && waited < CLOSE_WAIT_MS; waited++) {
+        const int wait_ms = u->pty_slave_fd >= 0 ? PTY_CLOSE_WAIT_MS : CLOSE_WAIT_MS;
+        for (int waited = 0; u->to_host_len && u->client_fd >= 0 && waited < wait_ms; waited++) {
             vrobot_uart_service(u);
             nanosleep(&pause, NULL);
         }
@@ -175,7 +233,9 @@ void vrobot_uart_close(vrobot_uart_t *u)
     }
     if (u->listen_fd >= 0)
         close(u->listen_fd);
-    u->listen_fd = -1;
+    if (u->pty_slave_fd >= 0)
+        close(u->pty_slave_fd);
+    u->listen_fd = u->pty_slave_fd = -1;
     if (u->out)
         fclose(u->out);
     u->out = NULL;
