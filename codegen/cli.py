@@ -373,7 +373,9 @@ def cmd_robot_sim(args) -> int:
     config = _load(args)
     out = Path(args.out)
     faults = tuple((f.kind, f.time) for f in map(parse_fault, args.fault or ()))
-    options = RobotSimOptions(args.duration, faults, plots=not args.no_plot, progress=not args.quiet)
+    options = RobotSimOptions(args.duration, faults, plots=not args.no_plot, progress=not args.quiet,
+                              radio_loss=args.radio_loss, radio_delay_us=args.radio_delay_us,
+                              commands=tuple(args.command or ()))
     s = pipeline.robot_sim(config, out, options, _codegen_options(args))
     ratio = s["rms_e_tail"] / s["rms_r"] if s["rms_e_tail"] is not None and s["rms_r"] else float("nan")
     print(f"robot-sim {config.source}: {s['steps']} periods of {s['ts'] * 1e3:g} ms, "
@@ -385,6 +387,12 @@ def cmd_robot_sim(args) -> int:
     for entry in s["injected"]:
         print(f"  {entry['kind']}@{entry['at']:g}: detected at {entry['detected_at']} s, drivers off "
               f"{entry['stop_took']:.3f} s after the fault")
+    if "radio" in s:
+        r = s["radio"]
+        share = "n/a" if r["telemetry_received_share"] is None else f"{r['telemetry_received_share']:.1%}"
+        print(f"radio: {r['telemetry_frames_received']} of {r['telemetry_frames_sent']} TELEM received ({share}), "
+              f"{r['commands_acked']} of {r['commands_sent']} commands acknowledged, {r['retries']} retries; "
+              f"the monitor's files in {out}/monitor/")
     print(f"wrote {out}/robot.json, trace.csv, telemetry.csv and plots")
     return 0
 
@@ -749,6 +757,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", metavar="KIND@SECONDS",
                    help=f"inject a fault ({', '.join(FAULT_OF_KIND)}) at that time; repeatable")
     p.add_argument("--no-plot", action="store_true", help="no PNG plots")
+    p.add_argument("--radio-loss", type=float, default=0.0, metavar="P",
+                   help="with [radio]: the share of packets and acknowledgements the virtual air loses (0 .. 1)")
+    p.add_argument("--radio-delay-us", type=float, default=0.0, metavar="D",
+                   help="with [radio]: the air's delay beyond the air time, microseconds")
+    p.add_argument("--command", action="append", metavar="CMD",
+                   help="with [radio]: a command the monitor sends during the run (it3gen monitor's); repeatable")
     _add_out(p, "output directory (default out/robot-sim)", default="out/robot-sim")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_robot_sim)

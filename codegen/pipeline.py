@@ -525,8 +525,19 @@ def robot_sim(config: Config, out: Path, options: RobotSimOptions, codegen: Code
         raise ConfigError("plant", "robot-sim simulates the robot's body with the config's plant: the config has none")
     if codegen.numeric != "fixed":
         raise ConfigError("--numeric", "robot-sim runs the robot's fixed-point firmware")
+    if config.radio is None and (options.radio_loss or options.radio_delay_us or options.commands):
+        option = "--command" if options.commands else "--radio-loss" if options.radio_loss else "--radio-delay-us"
+        raise ConfigError(option, "the config has no [radio] table: the robot runs without its radio (docs/radio.md)")
+    from hil.monitor import parse_command
+    for text in options.commands:
+        try:
+            parse_command(text)
+        except ValueError as err:
+            raise ConfigError("--command", str(err)) from None
     image = build(config, Path(out) / "firmware", "atmega328p", codegen, app="patrol-robot")
-    return run_robot(design_config(config), Path(out), image, options)
+    bridge = None if config.radio is None else build(config, Path(out) / "bridge", "atmega328p", codegen,
+                                                     app="radio-bridge")
+    return run_robot(design_config(config), Path(out), image, options, bridge)
 
 
 # ---------------------------------------------------------------- boards in the loop

@@ -196,6 +196,14 @@ class RadioSession:
         return summary
 
 
+def _telemetry_sent(trace: dict[str, np.ndarray]) -> int | None:
+    """TELEMs the robot's radio took (robot_status.telemetry_sent, u16: its wraps unfolded)."""
+    sent = trace["telemetry_sent"].astype(np.int64)
+    if not sent.size:
+        return None
+    return int(sent[-1] + 65536 * np.count_nonzero(np.diff(sent) < 0))
+
+
 def radio_figures(monitor: dict, virtual: dict, telemetry_sent: int | None) -> dict:
     """robot.json's ``radio``: what the robot sent, what the laptop got, the commands, the air."""
     received = monitor.get("telemetry_frames", 0)

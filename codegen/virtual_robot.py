@@ -59,7 +59,8 @@ FAULT_KINDS = ("imu", "range", "steps", "obstacle", "watchdog", "radio")
 
 #: The trace's columns, in order (hil/vrobot/vrobot_main.c writes them).
 TRACE_COLUMNS = ("t", "period", "position_true", "velocity_true", "position_commanded", "lost_microsteps",
-                 "r_um", "y_um", "u_mN", "rate", "faults", "state", "misses", "work_cycles_max", "motor_enabled")
+                 "r_um", "y_um", "u_mN", "rate", "faults", "state", "misses", "work_cycles_max", "motor_enabled",
+                 "telemetry_sent")
 
 SUBSTEP = 25e-6                 # s of simulated time between the physics steps (400 AVR cycles)
 SOURCES = Path(hil.__file__).resolve().parent / "vrobot"

@@ -142,11 +142,12 @@ class BridgeLink:
 @dataclass(frozen=True)
 class Command:
     """One ``--command``: ``text`` as given, ``name`` (start, stop, amplitude, param-read, param-write,
-    commit), the amplitude's message or the image to write."""
+    commit, wait), the amplitude's message, the image to write or the seconds to wait."""
     text: str
     name: str
     amplitude: radio.SetAmplitude | None = None
     image: bytes = b""
+    seconds: float = 0.0
 
 
 def image_problem(data: bytes) -> str | None:
@@ -165,8 +166,8 @@ def image_problem(data: bytes) -> str | None:
 
 
 def parse_command(text: str) -> Command:
-    """A ``--command`` (start, stop, amplitude=X, param-read, param-write=FILE, commit); ValueError naming
-    what is wrong."""
+    """A ``--command`` (start, stop, amplitude=X, param-read, param-write=FILE, commit, wait=S); ValueError
+    naming what is wrong."""
     name, _, value = text.partition("=")
     if name in ("start", "stop", "param-read", "commit") and not value:
         return Command(text, name)
@@ -175,6 +176,14 @@ def parse_command(text: str) -> Command:
             return Command(text, name, amplitude=radio.SetAmplitude.of(float(value)))
         except ValueError:
             raise ValueError(f"{text}: the amplitude must be a number in 0 .. 4") from None
+    if name == "wait" and value:
+        try:
+            seconds = float(value)
+        except ValueError:
+            seconds = float("nan")
+        if not 0 < seconds < 1e6:
+            raise ValueError(f"{text}: the wait must be a number of seconds > 0")
+        return Command(text, name, seconds=seconds)
     if name == "param-write" and value:
         try:
             data = Path(value).read_bytes()
@@ -184,7 +193,8 @@ def parse_command(text: str) -> Command:
         if problem:
             raise ValueError(f"{text}: {value} is not a parameter image to write: {problem}")
         return Command(text, name, image=data)
-    raise ValueError(f"{text!r} is not a command: start, stop, amplitude=X, param-read, param-write=FILE or commit")
+    raise ValueError(f"{text!r} is not a command: start, stop, amplitude=X, param-read, param-write=FILE, commit "
+                     "or wait=S")
 
 
 # A command runs as a generator: it yields each radio message to send and is sent back the answer (an Ack, a
@@ -270,6 +280,8 @@ class Monitor:
         self.bridge_refusals: dict[str, int] = {}   # RADIO_SEND refused by the bridge, by reason
         self._window: deque[tuple[float, int, int]] = deque()   # (time, frames, lost) of the last 2 s
         self._steps: Steps | None = None   # the command running
+        self.robot_time: float | None = None   # the last TELEM's period * ts
+        self._wait: list | None = None     # a wait=S running: [S, the robot time it ends at (None: from the next TELEM)]
         self._pending: _Pending | None = None
         self._start = time.monotonic()
 
@@ -331,6 +343,7 @@ class Monitor:
     def _telem(self, seq: int, m: radio.Telem) -> None:
         """A row of telemetry.csv in SI units (docs/protocol.md §9): µm -> m, mN -> N, Q8 -> / 256."""
         self.last_faults = m.faults
+        self.robot_time = m.period * self.ts
         self.telemetry.append((m.period * self.ts, seq, m.period, m.r_um / 1e6, m.y_um / 1e6, m.u_mN / 1e3,
                                m.e1hat_um / 1e6, m.theta_a_max_q8 / 256, m.ja_hat_q8 / 256, m.delta_hat_q8 / 256,
                                m.rate, m.faults, m.misses))
@@ -360,6 +373,14 @@ class Monitor:
         return line
 
     # ---- commands
+
+    def _waited(self) -> bool:
+        """A wait=S is over: S seconds of the robot's time (TELEM's period * ts) have passed since it began."""
+        if self.robot_time is None:
+            return False
+        if self._wait[1] is None:
+            self._wait[1] = self.robot_time + self._wait[0]
+        return self.robot_time >= self._wait[1]
 
     def _steps_of(self, command: Command) -> Steps:
         """The radio messages of ``command`` (see :data:`Steps`)."""
@@ -463,10 +484,15 @@ class Monitor:
             while not stop_event.is_set():
                 now = time.monotonic()
                 p = self._pending
-                if self._steps is None and queue and failed is None:
+                if self._wait is not None and self._waited():
+                    self._wait = None
+                if self._wait is None and self._steps is None and queue and failed is None:
                     command = queue.popleft()
-                    self._steps = self._steps_of(command)
-                    failed = self._resume(command, None, now)
+                    if command.name == "wait":
+                        self._wait = [command.seconds, None]
+                    else:
+                        self._steps = self._steps_of(command)
+                        failed = self._resume(command, None, now)
                 elif p is not None and (p.answer is not None or now - p.first >= self.command_timeout_s):
                     p.entry["status"] = self._answered(p)
                     failed = self._resume(command, p.answer, now)

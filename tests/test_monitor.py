@@ -73,6 +73,8 @@ class FakeBridge(threading.Thread):
         self.lost = 0                # TELEM seqs that never arrived intact (dropped or corrupted)
         self.telem_sent: list[tuple[int, R.Telem]] = []
         self.attempts: dict[tuple[str, int], int] = {}       # (message class name, seq) -> RADIO_SEND frames
+        self.sent_period: dict[tuple[str, int], int] = {}    # ... -> the TELEM period sent before its first
+        self.period = 0
         self.answered: set[tuple[str, int]] = set()
         self.last_status: P.BridgeStatus | None = None
         self.connected = threading.Event()
@@ -112,6 +114,7 @@ class FakeBridge(threading.Thread):
         seq, msg = R.decode(payload)
         key = (type(msg).__name__, seq)
         self.attempts[key] = self.attempts.get(key, 0) + 1
+        self.sent_period.setdefault(key, self.period)
         if type(msg) in self.never or self.attempts[key] < self.answer_from.get(type(msg), 1):
             return
         self.answered.add(key)
@@ -162,6 +165,7 @@ class FakeBridge(threading.Thread):
                     decoded[-1] ^= 0x01
                     self.conn.sendall(P.cobs_encode(bytes(decoded)) + b"\x00")
                 self._robot_payload(telem(i), lost=i in self.drop, corrupt=i in self.corrupt)
+                self.period = telem(i).period
                 i += 1
                 if i == self.telems:
                     self.done.set()
@@ -382,3 +386,17 @@ def test_ctrl_c_ends_the_run_with_complete_files(bridge, tmp_path):
     assert (out / "monitor.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     assert "wrote" in stdout
+
+
+def test_wait_counts_the_robots_time(bridge):
+    """wait=S holds the next command until S s of TELEM's period * ts have passed (the robot's clock)."""
+    fake = bridge(telems=120, drop=frozenset(), corrupt=frozenset(), bad_serial_at=-1)
+    link = M.BridgeLink(fake.url)
+    monitor = M.Monitor(link, ts=0.01, status=None)
+    s = monitor.run(2.0, ["stop", "wait=0.5", "commit"])
+    link.close()
+    assert s["failed"] is None
+    (stop_key, stop_at), (commit_key, commit_at) = sorted(fake.sent_period.items(), key=lambda kv: kv[1])
+    assert stop_key[0] == "Stop" and commit_key[0] == "ParamCommit"
+    # 0.5 s = 50 periods from the first TELEM after STOP's answer (which came 20 ms = ~7 slots = 28 periods late)
+    assert 50 <= commit_at - stop_at <= 50 + 40

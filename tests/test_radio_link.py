@@ -5,7 +5,8 @@ behind a scripted fake of the NRF24L01 driver and of the application's robot_com
 it sends are decoded here with hil/radio.py.  What must hold (docs/protocol.md §9): TELEM's seq counts
 the telemetry payloads and an answer carries its command's seq; a pending answer goes before the
 telemetry; a repeated command is answered again without being
-executed again (except PARAM_READ, which changes nothing); a payload that fails its CRC gets no
+executed again (except PARAM_READ, which changes nothing); a command the application cannot answer
+yet gets no answer and is executed again when repeated; a payload that fails its CRC gets no
 answer; a type the robot does not take is answered UNKNOWN_TYPE; a busy radio sends nothing and
 the answer waits for the next free slot.
 """
@@ -115,3 +116,11 @@ def test_busy_radio_holds_the_answer(harness):
     assert sent[0] == (1, radio.Ack(MsgType.START, 1, AckStatus.OK))
     assert sent[1][0] == 0 and isinstance(sent[1][1], radio.Telem) and len(sent) == 2
     assert counters == [[1, 1, 1, 1, 0]]
+
+
+def test_not_yet_is_not_answered_and_runs_again(harness):
+    later = radio.ParamRead(offset=150, length=22)            # the fake answers reads at >= 100 "not yet"
+    sent, executed, counters = run(harness, rx(2, later), "telem", rx(2, later), "slot", "counters")
+    assert executed == [(MsgType.PARAM_READ, 2)] * 2
+    assert [type(m) for _, m in sent] == [radio.Telem]        # no answer: the telemetry went out
+    assert counters == [[1, 0, 0, 0, 0]]

@@ -78,6 +78,7 @@ typedef struct {
     uint32_t work_cycles_max;
     uint16_t faults, misses;
     uint8_t state;
+    uint16_t telemetry_sent;          /* TELEMs the robot's radio took */
 } robot_status_t;
 
 static volatile sig_atomic_t interrupted;
@@ -273,7 +274,8 @@ static uint16_t le16(const uint8_t *b)
 
 /* The firmware's robot_status:
  *   { uint32_t period; int32_t r_um, y_um, u_mN, rate; uint32_t work_cycles_max;
- *     uint16_t faults, misses; uint8_t state; uint8_t pad[3]; }   little-endian, 32 bytes. */
+ *     uint16_t faults, misses; uint8_t state; uint8_t pad; uint16_t telemetry_sent; }
+ *   little-endian, 32 bytes. */
 static void read_status(const avr_t *avr, long addr, robot_status_t *s)
 {
     const uint8_t *b = avr->data + addr;
@@ -286,16 +288,17 @@ static void read_status(const avr_t *avr, long addr, robot_status_t *s)
     s->faults = le16(b + 24);
     s->misses = le16(b + 26);
     s->state = b[28];
+    s->telemetry_sent = le16(b + 30);
 }
 
 static void trace_row(FILE *f, double t, const robot_status_t *s, const vrobot_body_t *body,
                       const vrobot_stepper_t *motors)
 {
-    fprintf(f, "%.6f,%lu,%.12g,%.12g,%.12g,%lu,%ld,%ld,%ld,%ld,%u,%u,%u,%lu,%d\n", t, (unsigned long)s->period,
+    fprintf(f, "%.6f,%lu,%.12g,%.12g,%.12g,%lu,%ld,%ld,%ld,%ld,%u,%u,%u,%lu,%d,%u\n", t, (unsigned long)s->period,
             body->x[0], body->x[1], vrobot_stepper_commanded_position(motors),
             (unsigned long)vrobot_stepper_lost(motors), (long)s->r_um, (long)s->y_um, (long)s->u_mN, (long)s->rate,
             (unsigned)s->faults, (unsigned)s->state, (unsigned)s->misses, (unsigned long)s->work_cycles_max,
-            motors->enabled);
+            motors->enabled, (unsigned)s->telemetry_sent);
 }
 
 /* The watchdog fault: the firmware hangs with interrupts off where avr-libc parks a finished
@@ -399,7 +402,7 @@ static int build_robot(robot_t *r, const options_t *o, const vrobot_params_t *p,
             return usage_error(err);
         }
         fputs("t,period,position_true,velocity_true,position_commanded,lost_microsteps,r_um,y_um,u_mN,rate,"
-              "faults,state,misses,work_cycles_max,motor_enabled\n", r->trace);
+              "faults,state,misses,work_cycles_max,motor_enabled,telemetry_sent\n", r->trace);
     }
     return 0;
 }

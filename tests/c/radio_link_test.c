@@ -44,10 +44,13 @@ int8_t nrf24l01_receive(uint8_t buf[NRF24L01_PAYLOAD])
     return 1;
 }
 
-/* The application's side: ACK OK for every command, PARAM_DATA (offset, len, bytes offset + i) for a read. */
-void robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer)
+/* The application's side: ACK OK for every command, PARAM_DATA (offset, len, bytes offset + i) for a read,
+ * no answer yet for a read at an offset >= NOT_YET_OFFSET. */
+#define NOT_YET_OFFSET 100u
+uint8_t robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer)
 {
     printf("exec %u %u\n", (unsigned)command->type, (unsigned)command->seq);
+    if (command->type == IT3RP_PARAM_READ && command->body.param.offset >= NOT_YET_OFFSET) return 0u;
     if (command->type == IT3RP_PARAM_READ) {
         uint8_t i;
         answer->type = IT3RP_PARAM_DATA;
@@ -55,12 +58,13 @@ void robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer)
         answer->body.param.len = command->body.param.len;
         for (i = 0; i < command->body.param.len; i++)
             answer->body.param.data[i] = (uint8_t)(command->body.param.offset + i);
-        return;
+        return 1u;
     }
     answer->type = IT3RP_ACK;
     answer->body.ack.acked_type = command->type;
     answer->body.ack.acked_seq = command->seq;
     answer->body.ack.status = IT3P_ACK_OK;
+    return 1u;
 }
 
 static int hex_payload(const char *hex, uint8_t out[NRF24L01_PAYLOAD])

@@ -71,7 +71,7 @@ static void command(const uint8_t payload[IT3RP_PAYLOAD_BYTES])
         ack(m.type, m.seq, s_seen.status);      /* a repeat: its answer was lost */
         return;
     }
-    robot_command(&m, &s_answer);
+    if (!robot_command(&m, &s_answer)) return;  /* not yet: the laptop repeats it */
     s_answer.seq = m.seq;
     s_answer_pending = 1u;
     s_count.commands++;

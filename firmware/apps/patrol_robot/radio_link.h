@@ -37,7 +37,8 @@ void radio_link_slot(const it3rp_telem_t *telem);
 const radio_link_counters_t *radio_link_counters(void);
 
 /* The application's: execute a new command and fill its answer (an ACK, or PARAM_DATA for a
- * PARAM_READ), type and body; radio_link sets the answer's seq (the command's). */
-void robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer);
+ * PARAM_READ), type and body; radio_link sets the answer's seq (the command's).  1: answered; 0: not
+ * yet (nothing recorded: the laptop's repeat is executed again). */
+uint8_t robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer);
 
 #endif /* RADIO_LINK_H */

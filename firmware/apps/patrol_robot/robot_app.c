@@ -90,8 +90,9 @@ static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_
 #define IMAGE_CRC_AT (IT3_EXPORT_BYTES - 2u)      /* the image's checksum: its last two bytes, LE */
 static uint8_t g_staged[IT3_EXPORT_BYTES];        /* PARAM_WRITE's bytes, applied by PARAM_COMMIT */
 static IT3_STATE_T g_snapshot;        /* the controller's state at the last PARAM_READ of offset 0 */
-static uint16_t g_snapshot_crc;       /* its image's checksum over bytes [0, g_snapshot_crc_at) */
-static uint16_t g_snapshot_crc_at;
+static uint8_t g_image[IT3_EXPORT_BYTES];         /* its learned-parameter image, exported a chunk a slot */
+static uint16_t g_image_ready;        /* bytes of g_image exported so far (the checksum comes last) */
+static uint16_t g_image_crc;          /* the checksum of g_image[0 .. g_image_ready) */
 #endif
 
 /* ---- helpers ----------------------------------------------------------------------- */
@@ -151,30 +152,28 @@ static uint32_t q8_of(int32_t q, int8_t frac)
 }
 
 /* PARAM_READ reads a snapshot, so that a run's image, read a chunk at a time while the parameters
- * move, is still one image that matches its checksum.  Offset 0 takes it (a copy of the state);
- * its checksum is then accumulated a chunk per radio slot (all at once it would cost ~17,000
- * cycles on the AVR), and finished at once only if its bytes are asked for before. */
+ * move, is still one image that matches its checksum.  A read of offset 0 takes it (a copy of the
+ * state); its image is exported a chunk per radio slot (a byte costs ~450 cycles on the AVR: the
+ * whole image at once would not fit beside the step), and a read of bytes beyond the next chunk
+ * not exported yet is answered when the laptop repeats it. */
 static void snapshot_take(void)
 {
     g_snapshot = g_ctl;
-    g_snapshot_crc = 0xFFFFu;
-    g_snapshot_crc_at = 0u;
+    g_image_ready = 0u;
+    g_image_crc = 0xFFFFu;
 }
 
-static void snapshot_crc_advance(uint16_t n)
+static void image_export(uint16_t n)
 {
-    for (; n != 0u && g_snapshot_crc_at < IMAGE_CRC_AT; n--) {
-        const uint8_t byte = IT3_EXPORT_BYTE(&g_snapshot, g_snapshot_crc_at);
-        g_snapshot_crc = it3p_crc16_update(g_snapshot_crc, &byte, 1u);
-        g_snapshot_crc_at++;
+    for (; n != 0u && g_image_ready < IMAGE_CRC_AT; n--, g_image_ready++) {
+        g_image[g_image_ready] = IT3_EXPORT_BYTE(&g_snapshot, g_image_ready);
+        g_image_crc = it3p_crc16_update(g_image_crc, &g_image[g_image_ready], 1u);
     }
-}
-
-static uint8_t snapshot_byte(uint16_t k)
-{
-    if (k < IMAGE_CRC_AT) return IT3_EXPORT_BYTE(&g_snapshot, k);
-    snapshot_crc_advance(IMAGE_CRC_AT);
-    return (uint8_t)(k == IMAGE_CRC_AT ? g_snapshot_crc & 0xFFu : g_snapshot_crc >> 8);
+    if (g_image_ready == IMAGE_CRC_AT) {
+        g_image[IMAGE_CRC_AT] = (uint8_t)(g_image_crc & 0xFFu);
+        g_image[IMAGE_CRC_AT + 1u] = (uint8_t)(g_image_crc >> 8);
+        g_image_ready = IT3_EXPORT_BYTES;
+    }
 }
 
 /* The radio slot of an even period: the commands, then the answer or (telemetry periods) TELEM. */
@@ -183,7 +182,7 @@ static void radio_slot(uint8_t with_telemetry)
     it3rp_telem_t t;
     uint32_t theta_max = 0u;
     uint8_t i;
-    snapshot_crc_advance(IT3RP_PARAM_CHUNK_MAX);
+    image_export(IT3RP_PARAM_CHUNK_MAX);
     if (!with_telemetry) {
         radio_link_slot(0);
         return;
@@ -204,6 +203,7 @@ static void radio_slot(uint8_t with_telemetry)
     t.faults = (uint16_t)(robot_status.faults & IT3RP_TELEM_FAULTS_MAX);
     t.misses = robot_status.misses;
     radio_link_slot(&t);
+    robot_status.telemetry_sent = radio_link_counters()->telemetry;
 }
 
 /* The ACK status of an import's return code: which check refused the image. */
@@ -218,8 +218,8 @@ static uint8_t import_status(int rc)
 
 /* The laptop's commands (docs/radio.md).  START and SET_AMPLITUDE only while READY; the learned
  * parameters are read at any time (from the snapshot) and written only while the controller is not
- * running. */
-void robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
+ * running.  0: no answer yet (a read of bytes not exported yet). */
+uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
 {
     const uint8_t state = robot_status.state;
     const uint8_t idle = state != ROBOT_STATE_RUNNING && state != ROBOT_STATE_STOPPING;
@@ -244,12 +244,15 @@ void robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
         if ((uint32_t)p->offset + p->len > (uint32_t)IT3_EXPORT_BYTES) {
             status = IT3P_ACK_BAD_OFFSET;
         } else if (c->type == IT3RP_PARAM_READ) {
+            const uint16_t end = (uint16_t)(p->offset + p->len);
             if (p->offset == 0u) snapshot_take();
+            if (end > g_image_ready + IT3RP_PARAM_CHUNK_MAX) return 0u;
+            image_export((uint16_t)(end > g_image_ready ? end - g_image_ready : 0u));
             answer->type = IT3RP_PARAM_DATA;
             answer->body.param.offset = p->offset;
             answer->body.param.len = p->len;
-            for (i = 0u; i < p->len; i++) answer->body.param.data[i] = snapshot_byte((uint16_t)(p->offset + i));
-            return;
+            for (i = 0u; i < p->len; i++) answer->body.param.data[i] = g_image[p->offset + i];
+            return 1u;
         } else if (!idle) {
             status = IT3P_ACK_BAD_STATE;
         } else {
@@ -268,6 +271,7 @@ void robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
     answer->body.ack.acked_type = c->type;
     answer->body.ack.acked_seq = c->seq;
     answer->body.ack.status = status;
+    return 1u;
 }
 #else
 static uint16_t g_telem_seq;

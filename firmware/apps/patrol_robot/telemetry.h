@@ -27,7 +27,8 @@ typedef struct {
     uint16_t faults;          /* ROBOT_FAULT_* (safety.h) */
     uint16_t misses;          /* periods that overran ts */
     uint8_t state;            /* ROBOT_STATE_* */
-    uint8_t pad[3];
+    uint8_t pad;
+    uint16_t telemetry_sent;  /* TELEM payloads the radio took (radio_link.h; 0 without [radio]) */
 } robot_status_t;
 
 /* What a TELEM frame carries beside the status. */
