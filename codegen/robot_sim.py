@@ -258,9 +258,13 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
     _write_csv(out / "telemetry.csv", ["seq", *TELEM_FIELDS], ([f["seq"], *(f[n] for n in TELEM_FIELDS)]
                                                                  for f in frames))
     if options.plots:
-        from .plots import robot_figures, save_png
+        from .plots import monitor_figure, robot_figures, save_png
         for name, fig in robot_figures(trace, summary).items():
             save_png(fig, out / f"{name}.png")
+        if session is not None and session.monitor is not None:
+            loss = f"{options.radio_loss:.0%} loss on the air"
+            save_png(monitor_figure(session.monitor.columns(), f"it3gen monitor on the virtual bridge ({loss})",
+                                    FAULT_BITS), session.out / "monitor.png")
     why = failure(summary, options.faults) or (monitor or {}).get("failed")
     summary["failed"] = why
     write_json(out / "robot.json", summary)

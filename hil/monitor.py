@@ -341,11 +341,12 @@ class Monitor:
                 and (msg.offset, len(msg.data)) == (p.request.offset, p.request.length))
 
     def _telem(self, seq: int, m: radio.Telem) -> None:
-        """A row of telemetry.csv in SI units (docs/protocol.md §9): µm -> m, mN -> N, Q8 -> / 256."""
+        """A row of telemetry.csv in SI units (docs/protocol.md §9): µm -> m, mN -> N, binary16 -> float."""
         self.last_faults = m.faults
         self.robot_time = m.period * self.ts
         self.telemetry.append((m.period * self.ts, seq, m.period, m.r_um / 1e6, m.y_um / 1e6, m.u_mN / 1e3,
-                               m.e1hat_um / 1e6, m.theta_a_max_q8 / 256, m.ja_hat_q8 / 256, m.delta_hat_q8 / 256,
+                               m.e1hat_um / 1e6, radio.f16_value(m.theta_a_max_f16), radio.f16_value(m.ja_hat_f16),
+                               radio.f16_value(m.delta_hat_f16),
                                m.rate, m.faults, m.misses))
 
     def link_quality(self, now: float | None = None) -> float | None:

@@ -191,19 +191,30 @@ _TELEM = struct.Struct("<IiihhHHHhBB")
 assert _TELEM.size == BODY_BYTES
 
 
+def f16_value(bits: int) -> float:
+    """The value of IEEE 754 binary16 ``bits`` (TELEM's adaptive quantities)."""
+    return struct.unpack("<e", struct.pack("<H", bits))[0]
+
+
+def f16_bits(value: float) -> int:
+    """``value`` as binary16 bits, rounded to nearest (ties to even), 65504 beyond (it3rp_f16_of_fixed)."""
+    return struct.unpack("<H", struct.pack("<e", max(-65504.0, min(65504.0, value))))[0]
+
+
 @dataclass(frozen=True)
 class Telem:
-    """Robot -> laptop telemetry.  Packing saturates ``u_mN``, ``e1hat_um``, ``rate`` (i16), the ``*_q8``
-    fields (u16) and ``misses`` (u8), so decode(encode(x)) == x for values inside those ranges."""
+    """Robot -> laptop telemetry.  Packing saturates ``u_mN``, ``e1hat_um``, ``rate`` (i16) and ``misses``
+    (u8), so decode(encode(x)) == x for values inside those ranges.  The ``*_f16`` fields are binary16
+    bits (:func:`f16_value`)."""
     TYPE: ClassVar[int] = 0x8A
     period: int            # periods since the run started
     r_um: int              # reference, micrometres
     y_um: int              # measured output, micrometres
     u_mN: int              # the controller's force, mN
     e1hat_um: int          # the observer's tracking error estimate, micrometres
-    theta_a_max_q8: int    # max |theta_a|, Q8 of y^(n)'s unit (m/s^2 for a position in m, n = 2)
-    ja_hat_q8: int         # Ja_hat, Q8, same unit
-    delta_hat_q8: int      # delta_hat, Q8, same unit
+    theta_a_max_f16: int   # max |theta_a|, binary16, in y^(n)'s unit (m/s^2 for a position in m, n = 2)
+    ja_hat_f16: int        # |Ja_hat|, binary16, same unit
+    delta_hat_f16: int     # |delta_hat|, binary16, same unit
     rate: int              # commanded step rate, microsteps/s
     faults: int            # ROBOT_FAULT_* bits (firmware/apps/patrol_robot/safety.h)
     misses: int            # deadline misses
@@ -213,13 +224,13 @@ class Telem:
         _check("period", c["period"], *U32)
         for name in ("r_um", "y_um", "u_mN", "e1hat_um", "rate"):
             _check(name, c[name], *I32)
-        for name in ("theta_a_max_q8", "ja_hat_q8", "delta_hat_q8"):
-            _check(name, c[name], *U32)
+        for name in ("theta_a_max_f16", "ja_hat_f16", "delta_hat_f16"):
+            _check(name, c[name], 0, 0xFFFF)
         _check("faults", c["faults"], 0, TELEM_FAULTS_MAX)
         _check("misses", c["misses"], 0, 0xFFFF)
         i16 = (-(1 << 15), (1 << 15) - 1)
         return _TELEM.pack(c["period"], c["r_um"], c["y_um"], _sat(c["u_mN"], *i16), _sat(c["e1hat_um"], *i16),
-                           *(_sat(c[n], 0, 0xFFFF) for n in ("theta_a_max_q8", "ja_hat_q8", "delta_hat_q8")),
+                           c["theta_a_max_f16"], c["ja_hat_f16"], c["delta_hat_f16"],
                            _sat(c["rate"], *i16), c["faults"], _sat(c["misses"], 0, TELEM_MISSES_MAX))
 
     @classmethod

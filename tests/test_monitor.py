@@ -46,7 +46,8 @@ def make_image(data: bytes = IMAGE_DATA) -> bytes:
 def telem(i: int) -> R.Telem:
     """The i-th TELEM of the fake: every field a function of i."""
     return R.Telem(period=4 * i, r_um=1000 * i, y_um=1000 * i - 7, u_mN=-25 * i, e1hat_um=3 * i,
-                   theta_a_max_q8=128 + i, ja_hat_q8=2 * i, delta_hat_q8=i, rate=40 * i,
+                   theta_a_max_f16=R.f16_bits(0.5 + i / 64), ja_hat_f16=R.f16_bits(2e-4 * i),
+                   delta_hat_f16=R.f16_bits(1e-5 * i), rate=40 * i,
                    faults=0x08 if i >= 100 else 0, misses=i % 5)
 
 
@@ -243,7 +244,7 @@ def test_counts_telemetry_commands_and_files_match_the_fake(bridge, tmp_path):
         assert float(row["u"]) == pytest.approx(m.u_mN * 1e-3, rel=1e-12)
         assert float(row["e1hat"]) == pytest.approx(m.e1hat_um * 1e-6, rel=1e-12)
         for name in ("theta_a_max", "ja_hat", "delta_hat"):
-            assert float(row[name]) == getattr(m, f"{name}_q8") / 256
+            assert float(row[name]) == R.f16_value(getattr(m, f"{name}_f16"))
         assert (int(row["rate"]), int(row["faults"]), int(row["misses"])) == (m.rate, m.faults, m.misses)
     assert s["last_faults"] == ["obstacle"]
 

@@ -87,7 +87,8 @@ def test_the_longest_bodies_fit():
     (R.Telem(-1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0), "period"),
     (R.Telem(0, 1 << 31, 0, 0, 0, 0, 0, 0, 0, 0, 0), "r_um"),
     (R.Telem(0, 0, 0, 1.5, 0, 0, 0, 0, 0, 0, 0), "u_mN"),
-    (R.Telem(0, 0, 0, 0, 0, -1, 0, 0, 0, 0, 0), "theta_a_max_q8"),
+    (R.Telem(0, 0, 0, 0, 0, -1, 0, 0, 0, 0, 0), "theta_a_max_f16"),
+    (R.Telem(0, 0, 0, 0, 0, 0, 0x10000, 0, 0, 0, 0), "ja_hat_f16"),
     (R.Telem(0, 0, 0, 0, 0, 0, 0, 0, 0, 0x100, 0), "faults"),
     (R.Telem(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x10000), "misses"),
     (R.SetAmplitude(R.AMPLITUDE_MAX_Q16 + 1), "scale_q16"),
@@ -128,7 +129,7 @@ def test_vectors_cover_the_brief():
     telem_fields = [f.name for f in dataclasses.fields(R.Telem)]
     saturated = {k for v in msgs if v["input"] != v["decoded"] for k in telem_fields
                  if v["input"][k] != v["decoded"][k]}
-    assert saturated == {"u_mN", "e1hat_um", "theta_a_max_q8", "ja_hat_q8", "delta_hat_q8", "rate", "misses"}
+    assert saturated == {"u_mN", "e1hat_um", "rate", "misses"}
     assert any(bytes.fromhex(v["payload_hex"])[4:30] == bytes(26) for v in msgs)   # a body of zeros
     assert any(len(v["input"].get("data", "")) == 2 * R.PARAM_CHUNK_MAX for v in msgs)
     assert {v["error"] for v in VECTORS["invalid"]} == set(R.ERRORS)
@@ -340,3 +341,24 @@ def test_cross_compile_warning_free_no_static_ram(cc, target, tmp_path):
     r = subprocess.run([size, str(obj)], capture_output=True, text=True, check=True)
     text, data, bss = map(int, r.stdout.splitlines()[1].split()[:3])
     assert data == 0 and bss == 0 and text < 2048
+
+
+# ---- binary16 of the adaptive quantities --------------------------------------------------
+
+F16_EDGES = [(0, 0), (1, 0), (-1, 0), (65504, 0), (65505, 0), (65519, 0), (65520, 0), ((1 << 31) - 1, 0),
+             (-(1 << 31), 0), (1, 24), (1, 25), (3, 26), (1, 26), (2047, 24), (2049, 35), (3, 1), (5, 3),
+             (0x7FF, 11), (0xFFF, 12), (1, -8), (1 << 30, -20), (12345, 8)]
+
+
+def test_c_f16_of_fixed_edges(harness):
+    """it3rp_f16_of_fixed against Python's binary16 (struct 'e', ties to even): 0, the largest finite, the
+    subnormals, the ties, both ends of int32 and negative fracs."""
+    out = run_harness(harness, [f"F {q} {frac}" for q, frac in F16_EDGES])
+    assert out == [f"F {R.f16_bits(abs(q) * 2.0 ** -frac)}" for q, frac in F16_EDGES]
+
+
+@FAST
+@given(st.lists(st.tuples(st.integers(*R.I32), st.integers(-10, 60)), min_size=1, max_size=50))
+def test_c_f16_of_fixed_random(harness, cases):
+    out = run_harness(harness, [f"F {q} {frac}" for q, frac in cases])
+    assert out == [f"F {R.f16_bits(abs(q) * 2.0 ** -frac)}" for q, frac in cases]

@@ -101,8 +101,8 @@ def test_param_read_is_read_again(harness):
 def test_bad_crc_dropped_unknown_type_answered(harness):
     good = bytearray(radio.encode(5, radio.Start()))
     good[10] ^= 0x01                                            # a body byte: the CRC fails
-    telem = radio.encode(6, radio.Telem(period=1, r_um=0, y_um=0, u_mN=0, e1hat_um=0, theta_a_max_q8=0,
-                                        ja_hat_q8=0, delta_hat_q8=0, rate=0, faults=0, misses=0))
+    telem = radio.encode(6, radio.Telem(period=1, r_um=0, y_um=0, u_mN=0, e1hat_um=0, theta_a_max_f16=0,
+                                        ja_hat_f16=0, delta_hat_f16=0, rate=0, faults=0, misses=0))
     sent, executed, counters = run(harness, f"rx {good.hex()}", "slot", f"rx {telem.hex()}", "slot", "counters")
     assert executed == []
     assert sent == [(6, radio.Ack(MsgType.TELEM, 6, AckStatus.UNKNOWN_TYPE))]

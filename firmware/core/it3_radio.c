@@ -20,9 +20,35 @@ static uint16_t sat_i16(int32_t v)     /* saturated to int16, as its two's compl
     return (uint16_t)(v & 0xFFFF);
 }
 
-static uint16_t sat_u16(uint32_t v)
+#define F16_MAX 0x7BFFu               /* 65504, the largest finite binary16 */
+
+/* x >> n rounded to nearest, ties to even (n 1 .. 31). */
+static uint32_t shr_round_even(uint32_t x, uint8_t n)
 {
-    return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v;
+    const uint32_t one = 1u;                  /* uint32_t: 1uL is 64 bits wide on the host */
+    const uint32_t kept = x >> n, rest = x & ((one << n) - one), half = one << (n - 1u);
+    return kept + (uint32_t)(rest > half || (rest == half && (kept & one)));
+}
+
+uint16_t it3rp_f16_of_fixed(int32_t q, int8_t frac)
+{
+    uint32_t m = q < 0 ? 0u - (uint32_t)q : (uint32_t)q;
+    int16_t p = 31, e;                        /* m's top bit, then the value's binary exponent */
+    uint32_t h;
+    if (m == 0u) return 0u;
+    while ((m & 0x80000000u) == 0u) {         /* at most 31 shifts */
+        m <<= 1;
+        p--;
+    }
+    e = (int16_t)(p - frac);                  /* value = (m 2^-31) 2^e, m 2^-31 in [1, 2) */
+    if (e > 15) return F16_MAX;
+    if (e >= -14) {                           /* normal: exponent e + 15, the 10 bits after the top one */
+        h = ((uint32_t)(e + 15) << 10) + (shr_round_even(m, 21) - 0x400u);   /* a carry goes to the exponent */
+        return (uint16_t)(h > F16_MAX ? F16_MAX : h);
+    }
+    if (e < -25) return 0u;                   /* below half the smallest subnormal 2^-24 */
+    if (e == -25) return m > 0x80000000u;     /* [2^-25, 2^-24): 2^-24 above the tie, 0 at it (even) */
+    return (uint16_t)shr_round_even(m, (uint8_t)(7 - e));      /* subnormal: value 2^24 = m 2^(e - 7) */
 }
 
 /* Body bytes each type uses (PARAM_WRITE/PARAM_DATA: 3 + len); -1 for an unknown type. */
@@ -46,9 +72,9 @@ static void encode_telem(const it3rp_telem_t *t, uint8_t *b)
     it3p_put_u32(&b[TELEM_Y], (uint32_t)t->y_um);
     it3p_put_u16(&b[TELEM_U], sat_i16(t->u_mN));
     it3p_put_u16(&b[TELEM_E1HAT], sat_i16(t->e1hat_um));
-    it3p_put_u16(&b[TELEM_THETA], sat_u16(t->theta_a_max_q8));
-    it3p_put_u16(&b[TELEM_JA], sat_u16(t->ja_hat_q8));
-    it3p_put_u16(&b[TELEM_DELTA], sat_u16(t->delta_hat_q8));
+    it3p_put_u16(&b[TELEM_THETA], t->theta_a_max_f16);
+    it3p_put_u16(&b[TELEM_JA], t->ja_hat_f16);
+    it3p_put_u16(&b[TELEM_DELTA], t->delta_hat_f16);
     it3p_put_u16(&b[TELEM_RATE], sat_i16(t->rate));
     b[TELEM_FAULTS] = (uint8_t)t->faults;
     b[TELEM_MISSES] = (uint8_t)(t->misses > IT3RP_TELEM_MISSES_MAX ? IT3RP_TELEM_MISSES_MAX : t->misses);
@@ -75,9 +101,9 @@ static void decode_telem(const uint8_t *b, it3rp_telem_t *t)
     t->y_um = get_i32(&b[TELEM_Y]);
     t->u_mN = get_i16(&b[TELEM_U]);
     t->e1hat_um = get_i16(&b[TELEM_E1HAT]);
-    t->theta_a_max_q8 = it3p_get_u16(&b[TELEM_THETA]);
-    t->ja_hat_q8 = it3p_get_u16(&b[TELEM_JA]);
-    t->delta_hat_q8 = it3p_get_u16(&b[TELEM_DELTA]);
+    t->theta_a_max_f16 = it3p_get_u16(&b[TELEM_THETA]);
+    t->ja_hat_f16 = it3p_get_u16(&b[TELEM_JA]);
+    t->delta_hat_f16 = it3p_get_u16(&b[TELEM_DELTA]);
     t->rate = get_i16(&b[TELEM_RATE]);
     t->faults = b[TELEM_FAULTS];
     t->misses = b[TELEM_MISSES];

@@ -43,15 +43,17 @@ enum { IT3RP_START = 0x02, IT3RP_STOP = 0x03, IT3RP_PARAM_READ = 0x05, IT3RP_PAR
 #define IT3RP_ERR_BODY (-5)      /* a length field out of range, or a non-zero byte after the body */
 #define IT3RP_ERR_VALUE (-6)     /* a value out of its range (amplitude > 4; encode: faults > 0xFF) */
 
-/* TELEM as the robot holds it: the encoder saturates u_mN, e1hat_um, rate (to i16), the Q8 fields
- * (to u16) and misses (to u8); the decoder returns the values on the air. */
+/* TELEM as the robot holds it: the encoder saturates u_mN, e1hat_um, rate (to i16) and misses (to u8);
+ * the decoder returns the values on the air.  The adaptive quantities travel as IEEE 754 binary16
+ * (half-precision: 3 significant digits from 6e-8 to 65504, whatever the design's scale), made from
+ * the controller's fixed-point numbers by it3rp_f16_of_fixed. */
 typedef struct {
     uint32_t period;                  /* periods since the run started */
     int32_t r_um, y_um;               /* reference and measured output, micrometres */
     int32_t u_mN;                     /* the controller's force, mN */
     int32_t e1hat_um;                 /* the observer's tracking error estimate, micrometres */
-    uint32_t theta_a_max_q8;          /* max |theta_a|, Q8 of the controller's units (y^(n)) */
-    uint32_t ja_hat_q8, delta_hat_q8; /* Ja_hat and delta_hat, Q8 of the controller's units (y^(n)) */
+    uint16_t theta_a_max_f16;         /* max |theta_a|, binary16, in the controller's units (y^(n)) */
+    uint16_t ja_hat_f16, delta_hat_f16;   /* |Ja_hat| and |delta_hat|, binary16, same units */
     int32_t rate;                     /* commanded step rate, microsteps/s */
     uint16_t faults;                  /* ROBOT_FAULT_* bits (safety.h), <= 0xFF */
     uint16_t misses;                  /* deadline misses */
@@ -72,6 +74,9 @@ typedef struct {
         uint32_t amplitude_q16;       /* SET_AMPLITUDE: scale of the reference, Q16, 0 .. 0x40000 */
     } body;                           /* START, STOP, PARAM_COMMIT: no body */
 } it3rp_msg_t;
+
+/* |q| 2^-frac as IEEE 754 binary16 bits, rounded to nearest (ties to even), 65504 (0x7BFF) beyond. */
+uint16_t it3rp_f16_of_fixed(int32_t q, int8_t frac);
 
 /* Encodes m into out[0..32); returns IT3RP_OK or an IT3RP_ERR_* (then out may be partly written). */
 int it3rp_encode(const it3rp_msg_t *m, uint8_t out[IT3RP_PAYLOAD_BYTES]);

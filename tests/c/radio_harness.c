@@ -9,7 +9,8 @@
  *   R <type> <seq> <status>     -> "1 <recorded status>" if it3rp_seen says repeat, else "0" and
  *                                  it3rp_seen_done(type, seq, status): the robot's handling of a command
  *   S                           -> "S <sizeof it3rp_msg_t>"
- * fields by type: TELEM period r_um y_um u_mN e1hat_um theta_a_max_q8 ja_hat_q8 delta_hat_q8 rate faults
+ *   F <q> <frac>                -> "F <it3rp_f16_of_fixed(q, frac)>"
+ * fields by type: TELEM period r_um y_um u_mN e1hat_um theta_a_max_f16 ja_hat_f16 delta_hat_f16 rate faults
  * misses; ACK acked_type acked_seq status; PARAM_READ offset len; PARAM_WRITE / PARAM_DATA offset
  * <datahex|->; SET_AMPLITUDE scale_q16; START, STOP, PARAM_COMMIT none.
  */
@@ -90,9 +91,9 @@ static void read_fields(it3rp_msg_t *m)
         t->y_um = (int32_t)next_int();
         t->u_mN = (int32_t)next_int();
         t->e1hat_um = (int32_t)next_int();
-        t->theta_a_max_q8 = (uint32_t)next_int();
-        t->ja_hat_q8 = (uint32_t)next_int();
-        t->delta_hat_q8 = (uint32_t)next_int();
+        t->theta_a_max_f16 = (uint16_t)next_int();
+        t->ja_hat_f16 = (uint16_t)next_int();
+        t->delta_hat_f16 = (uint16_t)next_int();
         t->rate = (int32_t)next_int();
         t->faults = (uint16_t)next_int();
         t->misses = (uint16_t)next_int();
@@ -128,9 +129,9 @@ static void print_fields(const it3rp_msg_t *m)
     const it3rp_telem_t *t = &m->body.telem;
     switch (m->type) {
     case IT3RP_TELEM:
-        printf(" %lu %ld %ld %ld %ld %lu %lu %lu %ld %u %u", (unsigned long)t->period, (long)t->r_um,
-               (long)t->y_um, (long)t->u_mN, (long)t->e1hat_um, (unsigned long)t->theta_a_max_q8,
-               (unsigned long)t->ja_hat_q8, (unsigned long)t->delta_hat_q8, (long)t->rate,
+        printf(" %lu %ld %ld %ld %ld %u %u %u %ld %u %u", (unsigned long)t->period, (long)t->r_um,
+               (long)t->y_um, (long)t->u_mN, (long)t->e1hat_um, (unsigned)t->theta_a_max_f16,
+               (unsigned)t->ja_hat_f16, (unsigned)t->delta_hat_f16, (long)t->rate,
                (unsigned)t->faults, (unsigned)t->misses);
         break;
     case IT3RP_ACK:
@@ -198,6 +199,10 @@ int main(void)
                 it3rp_seen_done(&seen, type, seq, status);
                 fputs("0", stdout);
             }
+        } else if (strcmp(cmd, "F") == 0) {
+            int32_t q = (int32_t)next_int();
+            int8_t frac = (int8_t)next_int();
+            printf("F %u", (unsigned)it3rp_f16_of_fixed(q, frac));
         } else if (strcmp(cmd, "S") == 0) {
             printf("S %u", (unsigned)sizeof(it3rp_msg_t));
         } else {

@@ -143,12 +143,9 @@ static void start_run(uint32_t first_period)
 }
 
 #if ROBOT_RADIO
-/* A controller number (frac fractional bits) in Q8, saturated to 0 .. 0xFFFF (TELEM's unsigned fields). */
-static uint32_t q8_of(int32_t q, int8_t frac)
+static uint32_t magnitude(int32_t v)
 {
-    const int32_t m = q < 0 ? -q : q;
-    const int32_t v = frac >= 8 ? m >> (frac - 8) : m << (8 - frac);
-    return v > 0xFFFF ? 0xFFFFu : (uint32_t)v;
+    return v < 0 ? 0u - (uint32_t)v : (uint32_t)v;
 }
 
 /* PARAM_READ reads a snapshot, so that a run's image, read a chunk at a time while the parameters
@@ -180,7 +177,7 @@ static void image_export(uint16_t n)
 static void radio_slot(uint8_t with_telemetry)
 {
     it3rp_telem_t t;
-    uint32_t theta_max = 0u;
+    int32_t theta_max = 0;            /* the theta_a of the largest magnitude */
     uint8_t i;
     image_export(IT3RP_PARAM_CHUNK_MAX);
     if (!with_telemetry) {
@@ -188,17 +185,17 @@ static void radio_slot(uint8_t with_telemetry)
         return;
     }
     for (i = 0; i < ROBOT_THETA_A_COUNT; i++) {
-        uint32_t v = q8_of(g_ctl.param_hi[ROBOT_THETA_A_OFFSET + i], ROBOT_THETA_A_FRAC);
-        if (v > theta_max) theta_max = v;
+        const int32_t v = g_ctl.param_hi[ROBOT_THETA_A_OFFSET + i];
+        if (magnitude(v) > magnitude(theta_max)) theta_max = v;
     }
     t.period = robot_status.period;
     t.r_um = robot_status.r_um;
     t.y_um = robot_status.y_um;
     t.u_mN = robot_status.u_mN;
     t.e1hat_um = q_to_um(g_ctl.c0_ehat[0], ROBOT_EHAT1_FRAC);
-    t.theta_a_max_q8 = theta_max;
-    t.ja_hat_q8 = ROBOT_JA_COUNT ? q8_of(g_ctl.param_hi[ROBOT_JA_OFFSET], ROBOT_JA_FRAC) : 0u;
-    t.delta_hat_q8 = ROBOT_DELTA_COUNT ? q8_of(g_ctl.param_hi[ROBOT_DELTA_OFFSET], ROBOT_DELTA_FRAC) : 0u;
+    t.theta_a_max_f16 = it3rp_f16_of_fixed(theta_max, ROBOT_THETA_A_FRAC);
+    t.ja_hat_f16 = ROBOT_JA_COUNT ? it3rp_f16_of_fixed(g_ctl.param_hi[ROBOT_JA_OFFSET], ROBOT_JA_FRAC) : 0u;
+    t.delta_hat_f16 = ROBOT_DELTA_COUNT ? it3rp_f16_of_fixed(g_ctl.param_hi[ROBOT_DELTA_OFFSET], ROBOT_DELTA_FRAC) : 0u;
     t.rate = robot_status.rate;
     t.faults = (uint16_t)(robot_status.faults & IT3RP_TELEM_FAULTS_MAX);
     t.misses = robot_status.misses;
