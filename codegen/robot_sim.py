@@ -15,6 +15,8 @@ body) and its UART (TELEM frames). The figures of ``robot.json``:
   physics and seed over the same duration;
 - ``deadline_misses`` and ``step_cycles_max`` (the longest period's work: sensors,
   step, drive and telemetry, interrupts included) as the firmware counted them;
+- ``stack_used`` and ``stack_free``: the stack's high-water mark, measured (the
+  RAM above the static data painted before the run), and what it left;
 - ``lost_steps`` (full steps the motors slipped), ``faults`` (names),
   ``stopped_at`` (when the drivers went off; null if they never did), and per
   injected fault when it was injected, detected and stopped.
@@ -129,6 +131,9 @@ def telemetry(uart: bytes) -> tuple[list[dict], dict]:
 
 def failure(summary: dict, faults: tuple[tuple[str, float], ...]) -> str | None:
     """Why the run failed, or None."""
+    if summary.get("stack_free") == 0:
+        return (f"the stack reached the static data ({summary['stack_used']} bytes above "
+                f"{summary['image']['ram_bytes']} static): RAM was overwritten")
     if summary["deadline_misses"]:
         return f"{summary['deadline_misses']} deadline misses (longest period {summary['step_cycles_max']} cycles)"
     expected = {FAULT_OF_KIND[kind] for kind, _ in faults}
@@ -252,6 +257,9 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
     summary["telemetry_errors"] = counters
     summary["virtual_robot"] = virtual.summary
     summary["image"] = {k: build_image[k] for k in ("target", "flash_bytes", "ram_bytes", "stack_reserve")}
+    # the stack's high-water mark, measured: the RAM above _end painted before the run (hil/vrobot)
+    summary["stack_used"] = virtual.summary.get("stack_used")
+    summary["stack_free"] = virtual.summary.get("stack_free")
     if monitor is not None:
         summary["radio"] = radio_figures(monitor, virtual.summary, _telemetry_sent(trace))
 

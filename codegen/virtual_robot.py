@@ -70,6 +70,7 @@ VROBOT_LIBS = ["-lsimavr", "-lm"]                   # libsimavr.so brings libelf
 AVR_DATA_OFFSET = 0x800000      # avr-nm's addresses of the data space
 STATUS_SYMBOL = "robot_status"
 HANG_SYMBOL = "__stop_program"
+STACK_SYMBOL = "_end"             # avr-libc: the end of .bss and .noinit, the lowest address the stack may reach
 PLANT_FUNCTIONS = ("vrobot_plant_rhs", "vrobot_plant_input_gain")
 PTY_MESSAGE = "vrobot: bridge uart on "             # stderr, once the bridge's pty is open
 BRIDGE_PTY_FILE, BRIDGE_UART_FILE = "bridge_pty.txt", "bridge_uart.bin"     # in out_dir
@@ -315,6 +316,8 @@ def command(config, elf: str | os.PathLike, duration: float, faults: Iterable[Fa
     argv = [str(exe), str(elf), "--params", str(params_path), "--duration", repr(float(duration)),
             "--disturbance", str(disturbance_path), "--trace", str(trace_path), "--uart-out", str(uart_path),
             "--status-addr", hex(symbols[STATUS_SYMBOL])]
+    if STACK_SYMBOL in symbols:                   # the RAM above it is painted: the stack's high-water mark
+        argv += ["--stack-from", hex(symbols[STACK_SYMBOL])]
     if any(f.kind == "watchdog" for f in faults):
         if HANG_SYMBOL not in symbols:
             raise RunFailed(f"{elf} has no {HANG_SYMBOL} (avr-libc's end of program): the watchdog fault parks the "

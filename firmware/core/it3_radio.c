@@ -22,33 +22,29 @@ static uint16_t sat_i16(int32_t v)     /* saturated to int16, as its two's compl
 
 #define F16_MAX 0x7BFFu               /* 65504, the largest finite binary16 */
 
-/* x >> n rounded to nearest, ties to even (n 1 .. 31). */
-static uint32_t shr_round_even(uint32_t x, uint8_t n)
-{
-    const uint32_t one = 1u;                  /* uint32_t: 1uL is 64 bits wide on the host */
-    const uint32_t kept = x >> n, rest = x & ((one << n) - one), half = one << (n - 1u);
-    return kept + (uint32_t)(rest > half || (rest == half && (kept & one)));
-}
-
 uint16_t it3rp_f16_of_fixed(int32_t q, int8_t frac)
 {
     uint32_t m = q < 0 ? 0u - (uint32_t)q : (uint32_t)q;
-    int16_t p = 31, e;                        /* m's top bit, then the value's binary exponent */
-    uint32_t h;
+    uint32_t kept, rest, sticky = 0u, h;
+    int16_t e = (int16_t)(31 - frac);         /* value = (m 2^-31) 2^e once m's top bit is bit 31 */
     if (m == 0u) return 0u;
     while ((m & 0x80000000u) == 0u) {         /* at most 31 shifts */
         m <<= 1;
-        p--;
+        e--;
     }
-    e = (int16_t)(p - frac);                  /* value = (m 2^-31) 2^e, m 2^-31 in [1, 2) */
     if (e > 15) return F16_MAX;
-    if (e >= -14) {                           /* normal: exponent e + 15, the 10 bits after the top one */
-        h = ((uint32_t)(e + 15) << 10) + (shr_round_even(m, 21) - 0x400u);   /* a carry goes to the exponent */
-        return (uint16_t)(h > F16_MAX ? F16_MAX : h);
+    if (e < -25) return 0u;                   /* below 2^-25, half the smallest subnormal: 0 */
+    while (e < -14) {                         /* a subnormal: the exponent stays -14, the bits move right */
+        sticky |= m & 1u;                     /* at most 11 shifts */
+        m >>= 1;
+        e++;
     }
-    if (e < -25) return 0u;                   /* below half the smallest subnormal 2^-24 */
-    if (e == -25) return m > 0x80000000u;     /* [2^-25, 2^-24): 2^-24 above the tie, 0 at it (even) */
-    return (uint16_t)shr_round_even(m, (uint8_t)(7 - e));      /* subnormal: value 2^24 = m 2^(e - 7) */
+    kept = m >> 21;                           /* the hidden bit (0 for a subnormal) and 10 mantissa bits */
+    rest = (m & 0x1FFFFFu) | sticky;          /* the bits shifted out; 0x100000 is exactly half */
+    /* exponent field e + 15, plus the hidden bit counted into it; rounded to nearest, ties to even
+     * (a carry out of the mantissa goes into the exponent, as binary16 wants) */
+    h = ((uint32_t)(e + 14) << 10) + kept + (uint32_t)(rest > 0x100000u || (rest == 0x100000u && (kept & 1u)));
+    return (uint16_t)(h > F16_MAX ? F16_MAX : h);
 }
 
 /* Body bytes each type uses (PARAM_WRITE/PARAM_DATA: 3 + len); -1 for an unknown type. */

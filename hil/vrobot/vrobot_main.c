@@ -10,7 +10,7 @@
  * it the robot's radio is still there: its packets are never acknowledged.
  *
  *   vrobot ELF --params FILE --duration SECONDS [--disturbance FILE] [--trace FILE]
- *          [--status-addr ADDR] [--hang-addr ADDR] [--fault KIND@SECONDS]...
+ *          [--status-addr ADDR] [--hang-addr ADDR] [--stack-from ADDR] [--fault KIND@SECONDS]...
  *          [--uart-out FILE] [--uart-port PORT] [--uart-wait SECONDS] [--quiet]
  *          [--bridge ELF [--bridge-pty FILE] [--bridge-uart-out FILE]]
  *          [--radio-loss P] [--radio-delay-us D] [--radio-seed S]
@@ -59,6 +59,7 @@
 #define STATUS_BYTES 32u              /* robot_status: see the layout in read_status */
 #define UART_SERVICE_SECONDS 1e-3     /* simulated time between socket reads and writes */
 #define SIMAVR_MESSAGES_MAX 20        /* simavr's warnings and errors shown, at most */
+#define STACK_PAINT 0xC5u             /* the RAM above _end before the run: what the stack never wrote keeps it */
 
 typedef struct {
     const char *elf, *params, *disturbance, *trace, *uart_out;
@@ -67,6 +68,7 @@ typedef struct {
     double radio_loss, radio_delay_us;
     uint64_t radio_seed;
     long status_addr, hang_addr;      /* -1: not given */
+    long stack_from;                  /* the firmware's _end: the stack may grow down to it; -1: not given */
     int uart_port;                    /* -1: none */
     int quiet;
     vrobot_faults_t faults;
@@ -152,7 +154,7 @@ static int parse_options(int argc, char **argv, options_t *o)
     char err[256];
     memset(o, 0, sizeof *o);
     o->duration = -1;
-    o->status_addr = o->hang_addr = -1;
+    o->status_addr = o->hang_addr = o->stack_from = -1;
     o->uart_port = -1;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -195,6 +197,9 @@ static int parse_options(int argc, char **argv, options_t *o)
         } else if (strcmp(a, "--status-addr") == 0) {
             if (address_arg(v, &o->status_addr))
                 return usage_error("--status-addr: a data-space address (e.g. 0x100)");
+        } else if (strcmp(a, "--stack-from") == 0) {
+            if (address_arg(v, &o->stack_from))
+                return usage_error("--stack-from: a data-space address (the ELF's _end, e.g. 0x6f0)");
         } else if (strcmp(a, "--hang-addr") == 0) {
             if (address_arg(v, &o->hang_addr))
                 return usage_error("--hang-addr: a flash byte address (e.g. 0x1a2)");
@@ -224,7 +229,7 @@ static int parse_options(int argc, char **argv, options_t *o)
     }
     if (!o->elf || !o->params || o->duration < 0)
         return usage_error("usage: vrobot ELF --params FILE --duration SECONDS [--disturbance FILE] "
-                           "[--trace FILE] [--status-addr ADDR] [--hang-addr ADDR] [--fault KIND@SECONDS]... "
+                           "[--trace FILE] [--status-addr ADDR] [--hang-addr ADDR] [--stack-from ADDR] [--fault KIND@SECONDS]... "
                            "[--uart-out FILE] [--uart-port PORT] [--uart-wait SECONDS] [--quiet] "
                            "[--bridge ELF [--bridge-pty FILE] [--bridge-uart-out FILE]] [--radio-loss P] "
                            "[--radio-delay-us D] [--radio-seed S]");
@@ -385,6 +390,12 @@ static int build_robot(robot_t *r, const options_t *o, const vrobot_params_t *p,
         snprintf(err, sizeof err, "--status-addr 0x%lx: beyond the %s's RAM", o->status_addr, VROBOT_MCU);
         return usage_error(err);
     }
+    if (o->stack_from > (long)avr->ramend) {
+        snprintf(err, sizeof err, "--stack-from 0x%lx: beyond the %s's RAM", o->stack_from, VROBOT_MCU);
+        return usage_error(err);
+    }
+    if (o->stack_from >= 0)                       /* the start-up code writes only below _end */
+        memset(avr->data + o->stack_from, STACK_PAINT, (size_t)(avr->ramend + 1 - o->stack_from));
     vrobot_twi_attach(&r->twi, avr);              /* before the MPU6050: it sees the bus first */
     vrobot_stepper_attach(&r->motors, avr, p, p->initial_position);
     if (vrobot_body_init(&r->body, p, &r->motors, &o->faults, disturbance, disturbance_n, err, sizeof err))
@@ -556,8 +567,22 @@ static void print_radio(const robot_t *r, const bridge_t *b, const vrobot_air_t 
            b->watchdog_resets, b->ended);
 }
 
-static void print_summary(const robot_t *r, const bridge_t *b, const vrobot_air_t *air, const outcome_t *out)
+/* The bytes above _end the stack never wrote (painted, still STACK_PAINT from the bottom up): 0 means
+ * the stack reached the static data.  -1 without --stack-from. */
+static long stack_free(const avr_t *avr, long from)
 {
+    long n = 0;
+    if (from < 0)
+        return -1;
+    while (from + n <= (long)avr->ramend && avr->data[from + n] == STACK_PAINT)
+        n++;
+    return n;
+}
+
+static void print_summary(const robot_t *r, const bridge_t *b, const vrobot_air_t *air, const outcome_t *out,
+                          long stack_from)
+{
+    const long free_bytes = stack_free(r->avr, stack_from);
     printf("{\"simulated_s\": %.6f, \"cycles\": %llu, \"lost_microsteps\": %lu, \"slip_microsteps\": [%lld, %lld], "
            "\"watchdog_resets\": %lu, \"ended\": \"%s\", \"trace_rows\": %lu, \"uart_bytes_out\": %llu, "
            "\"uart_bytes_in\": %llu, \"uart_bytes_dropped\": %llu, \"imu_transfers\": %lu, "
@@ -569,6 +594,9 @@ static void print_summary(const robot_t *r, const bridge_t *b, const vrobot_air_
            (unsigned long long)r->uart.bytes_in, (unsigned long long)r->uart.bytes_dropped,
            (unsigned long)r->imu.transfers, r->body.x[0], r->body.x[1],
            vrobot_stepper_commanded_position(&r->motors), out->wall, out->wall > 0 ? r->body.t / out->wall : 0.0);
+    if (free_bytes >= 0)
+        printf("\"stack_free\": %ld, \"stack_used\": %ld, ", free_bytes,
+               (long)r->avr->ramend + 1 - stack_from - free_bytes);
     print_radio(r, b, air);
     printf("}\n");
 }
@@ -610,7 +638,7 @@ int main(int argc, char **argv)
     vrobot_uart_close(&robot.uart);
     if (bridge.avr)
         vrobot_uart_close(&bridge.uart);
-    print_summary(&robot, &bridge, &air, &out);
+    print_summary(&robot, &bridge, &air, &out, o.stack_from);
     vrobot_body_free(&robot.body);
     free(disturbance);
     avr_terminate(robot.avr);

@@ -22,4 +22,10 @@ endif
 ifeq ($(TARGET),atmega328p)
 APP_CFLAGS  += -flto -ffat-lto-objects
 APP_LDFLAGS += -flto -Os
+# The radio's code takes about 5 KB more: the prologues and epilogues as calls save 800 bytes of it
+# (a few cycles a function call)
+ifneq ($(wildcard $(GEN_DIR)/radio_config.h),)
+APP_CFLAGS  += -mcall-prologues
+APP_LDFLAGS += -mcall-prologues
+endif
 endif

@@ -88,11 +88,14 @@ static uint32_t g_run_start;          /* the period the run started in: the refe
 static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_AMPLITUDE) */
 #if ROBOT_RADIO
 #define IMAGE_CRC_AT (IT3_EXPORT_BYTES - 2u)      /* the image's checksum: its last two bytes, LE */
-static uint8_t g_staged[IT3_EXPORT_BYTES];        /* PARAM_WRITE's bytes, applied by PARAM_COMMIT */
 static IT3_STATE_T g_snapshot;        /* the controller's state at the last PARAM_READ of offset 0 */
-static uint8_t g_image[IT3_EXPORT_BYTES];         /* its learned-parameter image, exported a chunk a slot */
+/* The learned-parameter image: the snapshot's, exported a chunk a slot, or (g_image_staged) the bytes
+ * PARAM_WRITE staged for PARAM_COMMIT: one buffer for both (the AVR's RAM). */
+static uint8_t g_image[IT3_EXPORT_BYTES];
+static uint8_t g_image_staged;
 static uint16_t g_image_ready;        /* bytes of g_image exported so far (the checksum comes last) */
 static uint16_t g_image_crc;          /* the checksum of g_image[0 .. g_image_ready) */
+static uint16_t g_export_left;        /* image bytes this radio slot may still export */
 #endif
 
 /* ---- helpers ----------------------------------------------------------------------- */
@@ -150,18 +153,27 @@ static uint32_t magnitude(int32_t v)
 
 /* PARAM_READ reads a snapshot, so that a run's image, read a chunk at a time while the parameters
  * move, is still one image that matches its checksum.  A read of offset 0 takes it (a copy of the
- * state); its image is exported a chunk per radio slot (a byte costs ~450 cycles on the AVR: the
- * whole image at once would not fit beside the step), and a read of bytes beyond the next chunk
- * not exported yet is answered when the laptop repeats it. */
+ * state); its image is exported at most a chunk per radio slot (a byte costs ~450 cycles on the
+ * AVR: the whole image at once would not fit beside the step), for the read being answered first,
+ * and a read of bytes the slot cannot export is answered when the laptop repeats it. */
+static void image_restart(void)
+{
+    g_image_ready = 0u;
+    g_image_crc = 0xFFFFu;
+    g_image_staged = 0u;
+}
+
 static void snapshot_take(void)
 {
     g_snapshot = g_ctl;
-    g_image_ready = 0u;
-    g_image_crc = 0xFFFFu;
+    image_restart();
 }
 
 static void image_export(uint16_t n)
 {
+    if (g_image_staged) return;               /* the buffer holds PARAM_WRITE's bytes */
+    if (n > g_export_left) n = g_export_left;
+    g_export_left = (uint16_t)(g_export_left - n);
     for (; n != 0u && g_image_ready < IMAGE_CRC_AT; n--, g_image_ready++) {
         g_image[g_image_ready] = IT3_EXPORT_BYTE(&g_snapshot, g_image_ready);
         g_image_crc = it3p_crc16_update(g_image_crc, &g_image[g_image_ready], 1u);
@@ -179,9 +191,10 @@ static void radio_slot(uint8_t with_telemetry)
     it3rp_telem_t t;
     int32_t theta_max = 0;            /* the theta_a of the largest magnitude */
     uint8_t i;
-    image_export(IT3RP_PARAM_CHUNK_MAX);
+    g_export_left = IT3RP_PARAM_CHUNK_MAX;
     if (!with_telemetry) {
         radio_link_slot(0);
+        image_export(g_export_left);              /* what the commands left of the slot's export */
         return;
     }
     for (i = 0; i < ROBOT_THETA_A_COUNT; i++) {
@@ -201,6 +214,7 @@ static void radio_slot(uint8_t with_telemetry)
     t.misses = robot_status.misses;
     radio_link_slot(&t);
     robot_status.telemetry_sent = radio_link_counters()->telemetry;
+    image_export(g_export_left);
 }
 
 /* The ACK status of an import's return code: which check refused the image. */
@@ -242,8 +256,12 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
             status = IT3P_ACK_BAD_OFFSET;
         } else if (c->type == IT3RP_PARAM_READ) {
             const uint16_t end = (uint16_t)(p->offset + p->len);
-            if (p->offset == 0u) snapshot_take();
-            if (end > g_image_ready + IT3RP_PARAM_CHUNK_MAX) return 0u;
+            if (p->offset == 0u) snapshot_take();   /* (a staged write is dropped) */
+            if (g_image_staged) {
+                status = IT3P_ACK_BAD_STATE;        /* the buffer holds a staged write */
+                break;
+            }
+            if (end > g_image_ready + g_export_left) return 0u;
             image_export((uint16_t)(end > g_image_ready ? end - g_image_ready : 0u));
             answer->type = IT3RP_PARAM_DATA;
             answer->body.param.offset = p->offset;
@@ -253,12 +271,18 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
         } else if (!idle) {
             status = IT3P_ACK_BAD_STATE;
         } else {
-            for (i = 0u; i < p->len; i++) g_staged[p->offset + i] = p->data[i];
+            g_image_staged = 1u;                    /* the snapshot's image is overwritten */
+            for (i = 0u; i < p->len; i++) g_image[p->offset + i] = p->data[i];
         }
         break;
     case IT3RP_PARAM_COMMIT:
         /* the import checks the whole image before it writes a byte: refused, the parameters stay */
-        status = idle ? import_status(IT3_IMPORT(&g_ctl, g_staged, (uint16_t)IT3_EXPORT_BYTES)) : IT3P_ACK_BAD_STATE;
+        if (!idle || !g_image_staged) {
+            status = IT3P_ACK_BAD_STATE;
+        } else {
+            status = import_status(IT3_IMPORT(&g_ctl, g_image, (uint16_t)IT3_EXPORT_BYTES));
+            image_restart();                        /* the buffer: the (last) snapshot's image again */
+        }
         break;
     default:
         status = IT3P_ACK_UNKNOWN_TYPE;
