@@ -196,8 +196,14 @@ class RadioSession:
         summary = dict(self.summary)
         if summary.get("stopped_by") == "link" and summary["failed"] and "commands" in summary:
             # the run ended and closed the terminal first: an end, not a failure, unless a command was cut
-            pending = [c for c in summary["commands"] if c["status"] in ("pending", "interrupted")]
-            summary["failed"] = None if not pending and not summary["skipped"] else summary["failed"]
+            cut = [c for c in summary["commands"] if c["status"] in ("pending", "interrupted", "timeout")]
+            if cut:
+                summary["failed"] = (f"--command {cut[-1]['command']} had no answer when the run ended "
+                                     f"({cut[-1]['attempts']} attempts)")
+            elif summary["skipped"]:
+                summary["failed"] = f"the run ended before --command {summary['skipped'][0]}"
+            else:
+                summary["failed"] = None
         return summary
 
 

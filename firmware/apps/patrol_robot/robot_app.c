@@ -88,6 +88,7 @@ static uint32_t g_run_start;          /* the period the run started in: the refe
 static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_AMPLITUDE) */
 #if ROBOT_RADIO
 #define IMAGE_CRC_AT (IT3_EXPORT_BYTES - 2u)      /* the image's checksum: its last two bytes, LE */
+#define EXPORT_PER_SLOT 11u       /* image bytes a radio slot exports: ~5,000 cycles on the AVR */
 static IT3_STATE_T g_snapshot;        /* the controller's state at the last PARAM_READ of offset 0 */
 /* The learned-parameter image: the snapshot's, exported a chunk a slot, or (g_image_staged) the bytes
  * PARAM_WRITE staged for PARAM_COMMIT: one buffer for both (the AVR's RAM). */
@@ -153,9 +154,9 @@ static uint32_t magnitude(int32_t v)
 
 /* PARAM_READ reads a snapshot, so that a run's image, read a chunk at a time while the parameters
  * move, is still one image that matches its checksum.  A read of offset 0 takes it (a copy of the
- * state); its image is exported at most a chunk per radio slot (a byte costs ~450 cycles on the
- * AVR: the whole image at once would not fit beside the step), for the read being answered first,
- * and a read of bytes the slot cannot export is answered when the laptop repeats it. */
+ * state); its image is exported EXPORT_PER_SLOT bytes per radio slot (a byte costs ~450 cycles on
+ * the AVR: the whole image at once would not fit beside the step), for the read being answered
+ * first, and a read of bytes the slot cannot export is answered when the laptop repeats it. */
 static void image_restart(void)
 {
     g_image_ready = 0u;
@@ -191,7 +192,7 @@ static void radio_slot(uint8_t with_telemetry)
     it3rp_telem_t t;
     int32_t theta_max = 0;            /* the theta_a of the largest magnitude */
     uint8_t i;
-    g_export_left = IT3RP_PARAM_CHUNK_MAX;
+    g_export_left = EXPORT_PER_SLOT;
     if (!with_telemetry) {
         radio_link_slot(0);
         image_export(g_export_left);              /* what the commands left of the slot's export */
@@ -256,7 +257,10 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
             status = IT3P_ACK_BAD_OFFSET;
         } else if (c->type == IT3RP_PARAM_READ) {
             const uint16_t end = (uint16_t)(p->offset + p->len);
-            if (p->offset == 0u) snapshot_take();   /* (a staged write is dropped) */
+            if (p->offset == 0u) {                  /* a new snapshot (a staged write is dropped) */
+                snapshot_take();
+                g_export_left = IT3RP_PARAM_CHUNK_MAX;   /* its first chunk at once: else its repeat would */
+            }                                           /* take the snapshot again, and again */
             if (g_image_staged) {
                 status = IT3P_ACK_BAD_STATE;        /* the buffer holds a staged write */
                 break;
