@@ -378,10 +378,11 @@ def cmd_robot_sim(args) -> int:
                               commands=tuple(args.command or ()))
     s = pipeline.robot_sim(config, out, options, _codegen_options(args))
     ratio = s["rms_e_tail"] / s["rms_r"] if s["rms_e_tail"] is not None and s["rms_r"] else float("nan")
+    tracked = ("never ran" if s["rms_e_tail"] is None else
+               f"rms_e_tail {s['rms_e_tail']:.4g} m ({ratio:.3g} of rms_r; float {s['float_rms_e_tail']:.4g})")
     print(f"robot-sim {config.source}: {s['steps']} periods of {s['ts'] * 1e3:g} ms, "
           f"{counted(s['deadline_misses'], 'deadline miss', 'deadline misses')}, longest period "
-          f"{s['step_cycles_max']} cycles, rms_e_tail {s['rms_e_tail']:.4g} m ({ratio:.3g} of rms_r; "
-          f"float {s['float_rms_e_tail']:.4g}), {counted(s['lost_steps'], 'lost step')}, "
+          f"{s['step_cycles_max']} cycles, {tracked}, {counted(s['lost_steps'], 'lost step')}, "
           f"faults: {', '.join(s['faults']) or 'none'}"
           + (f", stopped at {s['stopped_at']:.3f} s" if s["stopped_at"] is not None else ""))
     for entry in s["injected"]:

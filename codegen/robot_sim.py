@@ -6,8 +6,9 @@ plant as casadi C, steppers, rangefinders, the MPU6050); what it did is read
 back from its trace (the firmware's ``robot_status`` each period and the true
 body) and its UART (TELEM frames). The figures of ``robot.json``:
 
-- ``rms_e_tail``, ``rms_r``, ``sqrt_sum_e2``: e = the TRUE position - r, the
-  tail being the last quarter of the run (as ``simulate``'s metrics);
+- ``rms_e_tail``, ``rms_r``, ``sqrt_sum_e2``: e = the TRUE position - r over the
+  periods the robot was running (not READY, nor stopping), the tail being their
+  last quarter (as ``simulate``'s metrics);
   ``rms_e_tail_measured`` the same of y - r (the controller's own error: no
   sensor's absolute error in it) and ``offset_at_start`` y - the true position
   at the first period (odometry's origin is a rangefinder reading at boot);
@@ -33,7 +34,7 @@ radio took), ``telemetry_frames_received`` (TELEMs the monitor decoded),
 
 A run fails (:class:`RunFailed`, exit 1) when a period overran, a fault came
 that was not injected, an injected fault did not end in a stop, the robot
-lost the reference (``rms_e_tail`` above 5 % of ``rms_r`` with no fault injected),
+lost the reference (``rms_e_tail_measured`` above 5 % of ``rms_r`` with no fault injected),
 or, with the radio, the monitor failed (no telemetry, a command not acknowledged).
 """
 
@@ -57,10 +58,10 @@ FAULT_BITS = {"imu": 0x01, "range": 0x02, "lost_steps": 0x04, "obstacle": 0x08, 
               "selftest": 0x20, "overflow": 0x40, "deadline": 0x80, "radio": 0x100}
 #: the fault that each --fault kind must raise
 FAULT_OF_KIND = {"imu": "imu", "range": "range", "steps": "lost_steps", "obstacle": "obstacle",
-                 "watchdog": "watchdog"}
+                 "watchdog": "watchdog", "radio": "radio"}
 STATES = {0: "boot", 1: "running", 2: "stopping", 3: "stopped", 4: "done", 5: "ready"}
-READY, STOPPED, DONE = 5, 3, 4
-LOST_RATIO = 0.05            # rms_e_tail / rms_r beyond which a run without faults counts as lost
+RUNNING, STOPPED, DONE, READY = 1, 3, 4, 5
+LOST_RATIO = 0.05            # rms_e_tail_measured / rms_r beyond which a run without faults counts as lost
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ def _first(mask: np.ndarray, t: np.ndarray) -> float | None:
 def figures(trace: dict[str, np.ndarray], ts: float, microsteps: int, faults: tuple[tuple[str, float], ...]) -> dict:
     """robot.json's figures from the virtual robot's trace (one row per firmware period)."""
     t = trace["t"]
-    running = (trace["period"] > 0) & (trace["state"] != READY)     # from the run's start (START or boot)
+    running = trace["state"] == RUNNING      # the periods that ran the controller: from boot or START to the stop
     r = trace["r_um"] * 1e-6
     e = (trace["position_true"] - r)[running]
     measured = (trace["y_um"] * 1e-6 - r)[running]
@@ -136,19 +137,23 @@ def failure(summary: dict, faults: tuple[tuple[str, float], ...]) -> str | None:
                 f"{summary['image']['ram_bytes']} static): RAM was overwritten")
     if summary["deadline_misses"]:
         return f"{summary['deadline_misses']} deadline misses (longest period {summary['step_cycles_max']} cycles)"
-    expected = {FAULT_OF_KIND[kind] for kind, _ in faults}
-    if any(kind in ("imu", "range", "obstacle") and at == 0 for kind, at in faults):
+    expected = {FAULT_OF_KIND[kind] for kind, at in faults if kind != "radio" or at == 0}
+    if any(kind in ("imu", "range", "obstacle", "radio") and at == 0 for kind, at in faults):
         expected.add("selftest")
     unexpected = [f for f in summary["faults"] if f not in expected and f != "overflow"]
     if unexpected:
         return f"faults that were not injected: {', '.join(unexpected)}"
     for entry in summary["injected"]:
+        if entry["kind"] == "radio" and entry["at"] > 0:
+            continue                     # a radio lost mid-run stops nothing: the run goes on without it
         if entry["stopped_at"] is None:
             return f"the {entry['kind']} fault injected at {entry['at']:g} s did not stop the robot"
-    if not faults and summary["rms_e_tail"] is not None and summary["rms_r"]:
-        ratio = summary["rms_e_tail"] / summary["rms_r"]
+    if not faults and summary["rms_e_tail_measured"] is not None and summary["rms_r"]:
+        # the controller's own error (y - r): the true position's adds the sensors' absolute error (odometry's
+        # origin, a rangefinder reading at boot), which no controller removes; lost steps are a fault
+        ratio = summary["rms_e_tail_measured"] / summary["rms_r"]
         if ratio > LOST_RATIO:
-            return f"the robot lost the reference: rms_e_tail / rms_r = {ratio:.3g} > {LOST_RATIO}"
+            return f"the robot lost the reference: rms_e_tail_measured / rms_r = {ratio:.3g} > {LOST_RATIO}"
     return None
 
 
@@ -196,14 +201,19 @@ class RadioSession:
         summary = dict(self.summary)
         if summary.get("stopped_by") == "link" and summary["failed"] and "commands" in summary:
             # the run ended and closed the terminal first: an end, not a failure, unless a command was cut
+            summary["stopped_by"] = "end of run"
             cut = [c for c in summary["commands"] if c["status"] in ("pending", "interrupted", "timeout")]
-            if cut:
+            refused = [c for c in summary["commands"] if c["status"] not in ("ok", "pending", "interrupted", "timeout")]
+            if refused:
+                summary["failed"] = f"the robot refused --command {refused[0]['command']}: {refused[0]['status']}"
+            elif cut:
                 summary["failed"] = (f"--command {cut[-1]['command']} had no answer when the run ended "
                                      f"({cut[-1]['attempts']} attempts)")
             elif summary["skipped"]:
                 summary["failed"] = f"the run ended before --command {summary['skipped'][0]}"
             else:
                 summary["failed"] = None
+            self.monitor.write(summary)
         return summary
 
 

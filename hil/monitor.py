@@ -510,7 +510,7 @@ class Monitor:
             else:
                 stopped_by = "stop"
         except LinkError as err:
-            failed, stopped_by = str(err), "link"
+            failed, stopped_by = failed or str(err), "link"     # a command's failure stays the reason
         finally:
             status.close()
         if self._pending is not None:

@@ -35,6 +35,9 @@
 #include "radio_link.h"
 #endif
 
+#if ROBOT_REF_FRAC_0 < 20 || ROBOT_REF_FRAC_0 > 37 || ROBOT_EHAT1_FRAC < 20 || ROBOT_EHAT1_FRAC > 37
+#error "q_to_um takes 20 .. 37 fractional bits"
+#endif
 #if ROBOT_TELEMETRY_EVERY % 2 != 0
 #error "ROBOT_TELEMETRY_EVERY must be even: the obstacle rangefinder has the odd periods"
 #endif
@@ -85,6 +88,7 @@ static int32_t g_odometry_origin_um;  /* the rangefinder's y at boot: odometry c
 static int32_t g_gap_um;              /* odometry y - rangefinder y, low-passed (the rangefinder's noise) */
 static uint32_t g_overflows;
 static uint32_t g_run_start;          /* the period the run started in: the reference's period 0 */
+static uint8_t g_start;               /* START came (READY): the run starts with the next period */
 static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_AMPLITUDE) */
 #if ROBOT_RADIO
 #define IMAGE_CRC_AT (IT3_EXPORT_BYTES - 2u)      /* the image's checksum: its last two bytes, LE */
@@ -101,12 +105,13 @@ static uint16_t g_export_left;        /* image bytes this radio slot may still e
 
 /* ---- helpers ----------------------------------------------------------------------- */
 
-/* A controller number (frac fractional bits) in micrometres: 1e6 / 2^6 = 15625, 32-bit only. */
+/* A controller number (frac fractional bits, 20 .. 37) in micrometres, within 2 um: q 10^6 / 2^frac =
+ * q 15625 / 2^(frac - 6), in two 32-bit halves q = hi 2^14 + lo (|hi| < 2^17, 0 <= lo < 2^14). */
 static int32_t q_to_um(int32_t q, int8_t frac)
 {
-    const int8_t shift = (int8_t)(frac - 14);         /* to Q14: |q| < 2^17 for 8 m */
-    const int32_t q14 = shift >= 0 ? q >> shift : q << (-shift);
-    return (int32_t)((q14 * 15625L) >> 8);           /* Q14 * 1e6 / 2^14 = * 15625 / 2^8 */
+    const int32_t hi = q >> 14, lo = q & 0x3FFF;
+    const int8_t shift = (int8_t)(frac - 6);
+    return ((hi * 15625L) >> (shift - 14)) + ((lo * 15625L) >> shift);
 }
 
 /* Both wheels' microsteps, summed: their mean in half microsteps (halving it here would round a
@@ -239,7 +244,7 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
     uint8_t status = IT3P_ACK_OK, i;
     switch (c->type) {
     case IT3RP_START:
-        if (state == ROBOT_STATE_READY) start_run(robot_status.period + 1u);
+        if (state == ROBOT_STATE_READY) g_start = 1u;
         else status = IT3P_ACK_BAD_STATE;
         break;
     case IT3RP_STOP:
@@ -266,7 +271,7 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
                 break;
             }
             if (end > g_image_ready + g_export_left) return 0u;
-            image_export((uint16_t)(end > g_image_ready ? end - g_image_ready : 0u));
+            if (end > g_image_ready) image_export((uint16_t)(end - g_image_ready));
             answer->type = IT3RP_PARAM_DATA;
             answer->body.param.offset = p->offset;
             answer->body.param.len = p->len;
@@ -535,8 +540,13 @@ int main(void)
     hal_sched_start(&sched, hal_cycles(), period_cycles);
     for (;;) {
         uint32_t t0, work;
+        uint8_t controlling;
         if (!hal_sched_poll(&sched, hal_cycles())) continue;
         t0 = hal_cycles();
+        if (g_start && robot_status.state == ROBOT_STATE_READY) start_run(k);    /* START came last period */
+        /* the deadline is the control's: a period of READY, DONE or STOPPED may overrun (a PARAM_COMMIT
+         * takes ~6 ms on the AVR) without a miss, and is not the longest period's work */
+        controlling = robot_status.state == ROBOT_STATE_RUNNING || robot_status.state == ROBOT_STATE_STOPPING;
         period(k);
         robot_status.faults = g_safety.faults;
 #if ROBOT_RADIO
@@ -546,12 +556,12 @@ int main(void)
 #endif
         robot_watchdog_kick();
         work = hal_cycles() - t0;
-        if (work > robot_status.work_cycles_max) robot_status.work_cycles_max = work;
-        if (sched.missed || work > period_cycles) {      /* this period overran, or one was skipped */
-            sched.missed = 0u;
+        if (controlling && work > robot_status.work_cycles_max) robot_status.work_cycles_max = work;
+        if (controlling && (sched.missed || work > period_cycles)) {   /* it overran, or one was skipped */
             if (robot_status.misses < 0xFFFFu) robot_status.misses++;
             safety_raise(&g_safety, ROBOT_FAULT_DEADLINE);
         }
+        sched.missed = 0u;
         k++;
         robot_status.period = k;                     /* last: a reader sees a whole period */
     }
