@@ -264,8 +264,10 @@ def firmware_symbols(elf: Path) -> dict[str, int]:
     for line in proc.stdout.splitlines():
         match = re.fullmatch(r"([0-9a-fA-F]+) (\w) (\S+)", line.strip())
         if match:
-            address, kind, name = int(match[1], 16), match[2], match[3]
-            symbols[name] = address - AVR_DATA_OFFSET if kind in "BbDd" and address >= AVR_DATA_OFFSET else address
+            address, name = int(match[1], 16), match[3]
+            # the data space is at 0x800000 in avr-nm's addresses (the EEPROM at 0x810000), whatever the kind
+            in_data = AVR_DATA_OFFSET <= address < AVR_DATA_OFFSET + 0x10000
+            symbols[name] = address - AVR_DATA_OFFSET if in_data else address
     return symbols
 
 

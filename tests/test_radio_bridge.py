@@ -94,8 +94,8 @@ def command(seq: int) -> bytes:
 
 def telem(seq: int) -> bytes:
     """A radio payload of the robot's: a TELEM."""
-    return R.encode(seq, R.Telem(period=seq, r_um=1, y_um=2, u_mN=3, e1hat_um=4, theta_a_max_q8=5, ja_hat_q8=6,
-                                 delta_hat_q8=7, rate=8, faults=0, misses=0))
+    return R.encode(seq, R.Telem(period=seq, r_um=1, y_um=2, u_mN=3, e1hat_um=4, theta_a_max_f16=5, ja_hat_f16=6,
+                                 delta_hat_f16=7, rate=8, faults=0, misses=0))
 
 
 def statuses(frames: list[P.Frame]) -> list[tuple]:

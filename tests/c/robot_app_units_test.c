@@ -48,7 +48,7 @@ static void test_safety(void)
 
 int main(void)
 {
-    robot_status_t st = { 1u, 2, 3, -4, 5, 6u, 0x0011u, 7u, 2u, { 0u, 0u, 0u } };
+    robot_status_t st = { 1u, 2, 3, -4, 5, 6u, 0x0011u, 7u, 2u, 0u, 0u };
     robot_extra_t ex = { 8, 9, -10, 11u };
     uint16_t i;
     test_safety();
