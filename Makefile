@@ -48,7 +48,9 @@ demo: setup
 	$(IT3GEN) hil $(DEMO_CONFIG) --target $(DEMO_TARGET) --duration $(DEMO_T) --out $(OUT)/demo/hil --force
 	$(IT3GEN) bench $(DEMO_CONFIG) --target stm32f1 --out $(OUT)/demo/bench --force --quiet
 	$(IT3GEN) robot-sim examples/patrol_robot.toml --duration $(DEMO_T) --out $(OUT)/demo/robot-sim --force
-	@echo "demo: reports and plots in $(OUT)/demo/{simulate,verify,hil,bench,robot-sim}/"
+	$(IT3GEN) robot-sim examples/patrol_robot_radio.toml --duration $(DEMO_T) --radio-loss 0.3 --command param-read \
+	  --out $(OUT)/demo/robot-radio --force
+	@echo "demo: reports and plots in $(OUT)/demo/{simulate,verify,hil,bench,robot-sim,robot-radio}/"
 
 test: setup
 	$(PY) -m pytest -q
