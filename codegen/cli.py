@@ -375,7 +375,7 @@ def cmd_robot_sim(args) -> int:
     faults = tuple((f.kind, f.time) for f in map(parse_fault, args.fault or ()))
     options = RobotSimOptions(args.duration, faults, plots=not args.no_plot, progress=not args.quiet,
                               radio_loss=args.radio_loss, radio_delay_us=args.radio_delay_us,
-                              commands=tuple(args.command or ()))
+                              commands=tuple(args.command or ()), monitor=not args.no_monitor)
     s = pipeline.robot_sim(config, out, options, _codegen_options(args))
     ratio = s["rms_e_tail"] / s["rms_r"] if s["rms_e_tail"] is not None and s["rms_r"] else float("nan")
     tracked = ("never ran" if s["rms_e_tail"] is None else
@@ -388,7 +388,9 @@ def cmd_robot_sim(args) -> int:
     for entry in s["injected"]:
         print(f"  {entry['kind']}@{entry['at']:g}: detected at {entry['detected_at']} s, drivers off "
               f"{entry['stop_took']:.3f} s after the fault")
-    if "radio" in s:
+    if "radio" in s and s["radio"]["monitor"] is None:
+        print(f"radio: {s['radio']['telemetry_frames_sent']} TELEM sent (no monitor of robot-sim's: --no-monitor)")
+    elif "radio" in s:
         r = s["radio"]
         share = "n/a" if r["telemetry_received_share"] is None else f"{r['telemetry_received_share']:.1%}"
         print(f"radio: {r['telemetry_frames_received']} of {r['telemetry_frames_sent']} TELEM received ({share}), "
@@ -764,6 +766,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with [radio]: the air's delay beyond the air time, microseconds")
     p.add_argument("--command", action="append", metavar="CMD",
                    help="with [radio]: a command the monitor sends during the run (it3gen monitor's); repeatable")
+    p.add_argument("--no-monitor", action="store_true",
+                   help="with [radio]: no monitor of robot-sim's; the bridge's pseudo-terminal is printed for "
+                        "`it3gen monitor --port PATH`")
     _add_out(p, "output directory (default out/robot-sim)", default="out/robot-sim")
     _add_codegen_options(p)
     p.set_defaults(func=cmd_robot_sim)

@@ -529,6 +529,8 @@ def robot_sim(config: Config, out: Path, options: RobotSimOptions, codegen: Code
         option = "--command" if options.commands else "--radio-loss" if options.radio_loss else "--radio-delay-us"
         raise ConfigError(option, "the config has no [radio] table: the robot runs without its radio (docs/radio.md)")
     from hil.monitor import parse_command
+    if options.commands and not options.monitor:
+        raise ConfigError("--command", "robot-sim's monitor sends the commands: not with --no-monitor")
     for text in options.commands:
         try:
             parse_command(text)

@@ -41,6 +41,7 @@ or, with the radio, the monitor failed (no telemetry, a command not acknowledged
 from __future__ import annotations
 
 import csv
+import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,6 +74,7 @@ class RobotSimOptions:
     radio_loss: float = 0.0                # with [radio]: the air's loss of each packet and acknowledgement
     radio_delay_us: float = 0.0            # ... and its delay beyond the air time
     commands: tuple[str, ...] = ()         # the monitor's --commands (hil.monitor.parse_command)
+    monitor: bool = True                   # False: no monitor of ours; the bridge's pty is for `it3gen monitor`
 
 
 def fault_names(bits: int) -> list[str]:
@@ -168,10 +170,11 @@ def _write_csv(path: Path, names: list[str], rows) -> Path:
 class RadioSession:
     """The laptop's side of a run with [radio]: the monitor on the virtual bridge's pseudo-terminal, in a
     thread from the moment the terminal exists (:meth:`start`, virtual_robot.run's on_pty) to the end
-    of the run (:meth:`finish`)."""
+    of the run (:meth:`finish`); ``external``: none, the terminal's path is printed for `it3gen monitor`."""
 
-    def __init__(self, config: Config, out: Path, commands: tuple[str, ...]):
+    def __init__(self, config: Config, out: Path, commands: tuple[str, ...], external: bool = False):
         from hil.monitor import parse_command
+        self.external = external
         self.config, self.out = config, Path(out) / "monitor"
         self.commands = [parse_command(c) for c in commands]     # a bad one: ValueError before the run
         self.stop = threading.Event()
@@ -181,6 +184,10 @@ class RadioSession:
 
     def start(self, pty_path: str) -> None:
         from hil.monitor import BridgeLink, Monitor
+        if self.external:
+            print(f"robot-sim: the radio bridge is on {pty_path}: it3gen monitor --port {pty_path} "
+                  f"--ts {self.config.robot.ts:g}", file=sys.stderr, flush=True)
+            return
         self.out.mkdir(parents=True, exist_ok=True)
         link = BridgeLink(pty_path, baudrate=self.config.radio.bridge_baud)
         self.monitor = Monitor(link, ts=self.config.robot.ts, out_dir=self.out, fault_bits=FAULT_BITS, status=None)
@@ -190,8 +197,11 @@ class RadioSession:
     def _run(self) -> None:
         self.summary = self.monitor.run(None, self.commands, self.stop)
 
-    def finish(self) -> dict:
-        """The monitor stopped, its files written; its summary (a monitor that never started: failed)."""
+    def finish(self) -> dict | None:
+        """The monitor stopped, its files written; its summary (a monitor that never started: failed; None:
+        external)."""
+        if self.external:
+            return None
         if self._thread is None:
             return {"failed": "the virtual bridge's pseudo-terminal never opened", "frames": 0,
                     "telemetry_frames": 0, "commands_sent": 0, "commands_acked": 0, "retries": 0}
@@ -225,16 +235,18 @@ def _telemetry_sent(trace: dict[str, np.ndarray]) -> int | None:
     return int(sent[-1] + 65536 * np.count_nonzero(np.diff(sent) < 0))
 
 
-def radio_figures(monitor: dict, virtual: dict, telemetry_sent: int | None) -> dict:
-    """robot.json's ``radio``: what the robot sent, what the laptop got, the commands, the air."""
-    received = monitor.get("telemetry_frames", 0)
+def radio_figures(monitor: dict | None, virtual: dict, telemetry_sent: int | None) -> dict:
+    """robot.json's ``radio``: what the robot sent, what the laptop got (None: no monitor of ours), the
+    commands, the air."""
+    got = (lambda key: None) if monitor is None else (lambda key: monitor.get(key, 0))
+    received = got("telemetry_frames")
     return {
         "telemetry_frames_sent": telemetry_sent,
         "telemetry_frames_received": received,
-        "telemetry_received_share": received / telemetry_sent if telemetry_sent else None,
-        "commands_sent": monitor.get("commands_sent", 0),
-        "commands_acked": monitor.get("commands_acked", 0),
-        "retries": monitor.get("retries", 0),
+        "telemetry_received_share": received / telemetry_sent if telemetry_sent and received is not None else None,
+        "commands_sent": got("commands_sent"),
+        "commands_acked": got("commands_acked"),
+        "retries": got("retries"),
         "air": virtual.get("radio"),
         "monitor": monitor,
     }
@@ -255,7 +267,8 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
     from .virtual_robot import run as run_virtual
     out = Path(out)
     duration = options.duration if options.duration is not None else config.duration
-    session = RadioSession(config, out, options.commands) if bridge_image is not None else None
+    session = (RadioSession(config, out, options.commands, external=not options.monitor)
+               if bridge_image is not None else None)
     radio = {} if session is None else dict(bridge_elf=bridge_image["elf"], radio_loss=options.radio_loss,
                                             radio_delay_us=options.radio_delay_us, radio_seed=config.robot.virtual.seed,
                                             on_pty=session.start)
@@ -276,7 +289,7 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
     # the stack's high-water mark, measured: the RAM above _end painted before the run (hil/vrobot)
     summary["stack_used"] = virtual.summary.get("stack_used")
     summary["stack_free"] = virtual.summary.get("stack_free")
-    if monitor is not None:
+    if session is not None:
         summary["radio"] = radio_figures(monitor, virtual.summary, _telemetry_sent(trace))
 
     _write_csv(out / "telemetry.csv", ["seq", *TELEM_FIELDS], ([f["seq"], *(f[n] for n in TELEM_FIELDS)]

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,7 @@ RUN_T = 3.0                      # simulated seconds of the radio runs
 LOSS = 0.3                       # the issue's air
 SHARE_MIN = 0.65                 # the telemetry that must arrive at that loss (issue 14)
 RMS_SAME = 0.01                  # the control loop within 1 % of the lossless run's
+CLI = [sys.executable, "-m", "codegen"]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -165,3 +167,31 @@ def test_the_robot_with_its_radio_builds(tmp_path, target):
     nm = {"atmega328p": "avr-nm", "stm32f1": "arm-none-eabi-nm"}[target]
     symbols = subprocess.run([nm, str(tmp_path / "build" / "fw.elf")], capture_output=True, text=True).stdout
     assert "radio_link_slot" in symbols and "it3rp_f16_of_fixed" in symbols
+
+
+def test_it3gen_monitor_on_the_virtual_bridges_terminal(tmp_path):
+    """--no-monitor: robot-sim prints the bridge's pseudo-terminal and `it3gen monitor` follows it, as it would
+    a real bridge's USB port."""
+    sim = subprocess.Popen([*CLI, "robot-sim", str(EXAMPLE), "--duration", "4", "--out", str(tmp_path / "sim"),
+                            "--no-plot", "--no-monitor", "--radio-loss", str(LOSS)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = None
+        for line in sim.stderr:
+            if "the radio bridge is on " in line:
+                port = line.split("the radio bridge is on ")[1].split(":")[0]
+                break
+        assert port is not None, "robot-sim never printed the bridge's terminal"
+        mon = subprocess.run([*CLI, "monitor", "--port", port, "--duration", "2", "--ts", "0.005", "--out",
+                              str(tmp_path / "mon"), "--command", "param-read", "--quiet"],
+                             capture_output=True, text=True, timeout=120)
+        sim_out, sim_err = sim.communicate(timeout=300)
+    finally:
+        sim.kill()
+    assert mon.returncode == 0, mon.stderr
+    assert sim.returncode == 0, sim_err
+    monitor = json.loads((tmp_path / "mon" / "monitor.json").read_text())
+    sent = summary(tmp_path / "sim")["radio"]["telemetry_frames_sent"]
+    assert 0 < monitor["telemetry_frames"] < sent                 # it joined late and left early
+    assert monitor["commands_acked"] == monitor["commands_sent"] > 0 and monitor["param_read"]["checksum_ok"]
+    assert (tmp_path / "mon" / "monitor.png").stat().st_size > 10_000             # the session's plot
