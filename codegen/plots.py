@@ -282,8 +282,13 @@ def monitor_figure(telemetry: dict, title: str, fault_bits: dict[str, int], fig=
     ax[0, 0].set_title(title)
     ax[1, 0].plot(t, telemetry["u"], lw=0.8)
     ax[1, 0].set_ylabel("u (N)")
+    # a log scale: the three live on different scales (Example 1: θa near 1, Ĵa and δ̂ near 1e-4); a zero
+    # (the telemetry's binary16 rounds below 6e-8 to it) is not drawn
     for name, label in (("theta_a_max", "max |θa|"), ("ja_hat", "Ĵa"), ("delta_hat", "δ̂")):
-        ax[2, 0].plot(t, telemetry[name], lw=0.8, label=label)
+        values = np.asarray(telemetry[name], dtype=float)
+        ax[2, 0].plot(t, np.where(values > 0, values, np.nan), lw=0.8, label=label)
+    if any(np.any(np.asarray(telemetry[n], dtype=float) > 0) for n in ("theta_a_max", "ja_hat", "delta_hat")):
+        ax[2, 0].set_yscale("log")
     ax[2, 0].set_ylabel("y⁽ⁿ⁾ units (m/s²)")
     ax[2, 0].legend(loc="upper right", fontsize=8)
     faults = np.asarray(telemetry["faults"], dtype=int)
