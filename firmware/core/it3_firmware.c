@@ -298,16 +298,6 @@ static void handle_param_write(uint16_t seq, uint16_t len)
     send_ack(IT3P_PARAM_WRITE, seq, IT3P_ACK_OK);
 }
 
-/* The ACK status of an import's return code: which check refused the image. */
-static uint8_t import_status(int rc)
-{
-    if (rc == 0) return IT3P_ACK_OK;             /* (no switch: avr-gcc would put its table in RAM) */
-    if (rc == -2) return IT3P_ACK_BAD_HEADER;
-    if (rc == -3) return IT3P_ACK_BAD_CRC;
-    if (rc == -4) return IT3P_ACK_OUT_OF_RANGE;
-    return IT3P_ACK_IMPORT_FAILED;               /* -1, the length: not with a full staging buffer */
-}
-
 static void handle_param_commit(uint16_t seq)
 {
     uint8_t status;
@@ -316,7 +306,7 @@ static void handle_param_commit(uint16_t seq)
         return;
     }
     /* the import checks the whole image before it writes a byte: refused, the parameters stay */
-    status = import_status(IT3_IMPORT(&g_state, g_staged, (uint16_t)IT3_EXPORT_BYTES));
+    status = it3p_import_status(IT3_IMPORT(&g_state, g_staged, (uint16_t)IT3_EXPORT_BYTES));
     g.params = status == IT3P_ACK_OK ? IT3_PARAMS_APPLIED : IT3_PARAMS_REFUSED;
     send_ack(IT3P_PARAM_COMMIT, seq, status);
 }

@@ -269,3 +269,12 @@ int it3p_rx_byte(it3p_rx_t *rx, uint8_t byte, it3p_frame_t *out)
     sat_inc(&rx->frames_ok);
     return 1;
 }
+
+uint8_t it3p_import_status(int import_result)
+{
+    if (import_result == 0) return IT3P_ACK_OK;  /* (no switch: avr-gcc would put its table in RAM) */
+    if (import_result == -2) return IT3P_ACK_BAD_HEADER;
+    if (import_result == -3) return IT3P_ACK_BAD_CRC;
+    if (import_result == -4) return IT3P_ACK_OUT_OF_RANGE;
+    return IT3P_ACK_IMPORT_FAILED;               /* -1, the length */
+}

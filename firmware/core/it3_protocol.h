@@ -111,6 +111,10 @@ size_t it3p_encode_sink(const it3p_frame_t *f, it3p_sink_fn sink, void *ctx);
 size_t it3p_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap);
 int it3p_cobs_decode(uint8_t *buf, size_t n, size_t *out_n);
 
+/* The ACK status (IT3P_ACK_*) of a learned-parameter import's return code (<prefix>_import: 0, -1 length,
+ * -2 header, -3 checksum, -4 range): which check refused the image. */
+uint8_t it3p_import_status(int import_result);
+
 uint16_t it3p_crc16(const uint8_t *data, size_t n);
 /* The same CRC continued over n more bytes (it3p_crc16(d, n) = it3p_crc16_update(0xFFFF, d, n)). */
 uint16_t it3p_crc16_update(uint16_t crc, const uint8_t *data, size_t n);

@@ -12,7 +12,7 @@ APP_SRCS := $(addprefix $(APP_DIR)/,robot_app.c safety.c telemetry.c stepper_pro
             $(wildcard $(APP_DIR)/boards/$(TARGET)/*.c)
 # with [radio] (GEN has radio_config.h): telemetry and commands over the NRF24L01 (docs/radio.md)
 ifneq ($(wildcard $(GEN_DIR)/radio_config.h),)
-APP_SRCS += $(addprefix $(APP_DIR)/,radio_link.c nrf24l01.c)
+APP_SRCS += $(addprefix $(APP_DIR)/,radio_link.c param_image.c nrf24l01.c)
 APP_CORE_SRCS := $(FW_DIR)/core/it3_radio.c
 APP_CFLAGS += -DIT3RP_ROBOT_SIDE        # the payload codec's robot half (it3_radio.c): flash
 endif

@@ -32,6 +32,7 @@
 #if ROBOT_RADIO
 #include "it3_protocol.h"
 #include "nrf24l01.h"
+#include "param_image.h"
 #include "radio_link.h"
 #endif
 
@@ -90,18 +91,6 @@ static uint32_t g_overflows;
 static uint32_t g_run_start;          /* the period the run started in: the reference's period 0 */
 static uint8_t g_start;               /* START came (READY): the run starts with the next period */
 static int32_t g_amplitude_q16 = AMPLITUDE_ONE;   /* the reference's scale (SET_AMPLITUDE) */
-#if ROBOT_RADIO
-#define IMAGE_CRC_AT (IT3_EXPORT_BYTES - 2u)      /* the image's checksum: its last two bytes, LE */
-#define EXPORT_PER_SLOT 11u       /* image bytes a radio slot exports: ~5,000 cycles on the AVR */
-static IT3_STATE_T g_snapshot;        /* the controller's state at the last PARAM_READ of offset 0 */
-/* The learned-parameter image: the snapshot's, exported a chunk a slot, or (g_image_staged) the bytes
- * PARAM_WRITE staged for PARAM_COMMIT: one buffer for both (the AVR's RAM). */
-static uint8_t g_image[IT3_EXPORT_BYTES];
-static uint8_t g_image_staged;
-static uint16_t g_image_ready;        /* bytes of g_image exported so far (the checksum comes last) */
-static uint16_t g_image_crc;          /* the checksum of g_image[0 .. g_image_ready) */
-static uint16_t g_export_left;        /* image bytes this radio slot may still export */
-#endif
 
 /* ---- helpers ----------------------------------------------------------------------- */
 
@@ -157,50 +146,16 @@ static uint32_t magnitude(int32_t v)
     return v < 0 ? 0u - (uint32_t)v : (uint32_t)v;
 }
 
-/* PARAM_READ reads a snapshot, so that a run's image, read a chunk at a time while the parameters
- * move, is still one image that matches its checksum.  A read of offset 0 takes it (a copy of the
- * state); its image is exported EXPORT_PER_SLOT bytes per radio slot (a byte costs ~450 cycles on
- * the AVR: the whole image at once would not fit beside the step), for the read being answered
- * first, and a read of bytes the slot cannot export is answered when the laptop repeats it. */
-static void image_restart(void)
-{
-    g_image_ready = 0u;
-    g_image_crc = 0xFFFFu;
-    g_image_staged = 0u;
-}
-
-static void snapshot_take(void)
-{
-    g_snapshot = g_ctl;
-    image_restart();
-}
-
-static void image_export(uint16_t n)
-{
-    if (g_image_staged) return;               /* the buffer holds PARAM_WRITE's bytes */
-    if (n > g_export_left) n = g_export_left;
-    g_export_left = (uint16_t)(g_export_left - n);
-    for (; n != 0u && g_image_ready < IMAGE_CRC_AT; n--, g_image_ready++) {
-        g_image[g_image_ready] = IT3_EXPORT_BYTE(&g_snapshot, g_image_ready);
-        g_image_crc = it3p_crc16_update(g_image_crc, &g_image[g_image_ready], 1u);
-    }
-    if (g_image_ready == IMAGE_CRC_AT) {
-        g_image[IMAGE_CRC_AT] = (uint8_t)(g_image_crc & 0xFFu);
-        g_image[IMAGE_CRC_AT + 1u] = (uint8_t)(g_image_crc >> 8);
-        g_image_ready = IT3_EXPORT_BYTES;
-    }
-}
-
 /* The radio slot of an even period: the commands, then the answer or (telemetry periods) TELEM. */
 static void radio_slot(uint8_t with_telemetry)
 {
     it3rp_telem_t t;
     int32_t theta_max = 0;            /* the theta_a of the largest magnitude */
     uint8_t i;
-    g_export_left = EXPORT_PER_SLOT;
+    param_image_slot_begin();
     if (!with_telemetry) {
         radio_link_slot(0);
-        image_export(g_export_left);              /* what the commands left of the slot's export */
+        param_image_slot_end();
         return;
     }
     for (i = 0; i < ROBOT_THETA_A_COUNT; i++) {
@@ -220,17 +175,7 @@ static void radio_slot(uint8_t with_telemetry)
     t.misses = robot_status.misses;
     radio_link_slot(&t);
     robot_status.telemetry_sent = radio_link_counters()->telemetry;
-    image_export(g_export_left);
-}
-
-/* The ACK status of an import's return code: which check refused the image. */
-static uint8_t import_status(int rc)
-{
-    if (rc == 0) return IT3P_ACK_OK;
-    if (rc == -2) return IT3P_ACK_BAD_HEADER;
-    if (rc == -3) return IT3P_ACK_BAD_CRC;
-    if (rc == -4) return IT3P_ACK_OUT_OF_RANGE;
-    return IT3P_ACK_IMPORT_FAILED;
+    param_image_slot_end();
 }
 
 /* The laptop's commands (docs/radio.md).  START and SET_AMPLITUDE only while READY; the learned
@@ -241,7 +186,7 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
     const uint8_t state = robot_status.state;
     const uint8_t idle = state != ROBOT_STATE_RUNNING && state != ROBOT_STATE_STOPPING;
     const it3rp_param_t *p = &c->body.param;
-    uint8_t status = IT3P_ACK_OK, i;
+    uint8_t status = IT3P_ACK_OK;
     switch (c->type) {
     case IT3RP_START:
         if (state == ROBOT_STATE_READY) g_start = 1u;
@@ -257,41 +202,20 @@ uint8_t robot_command(const it3rp_msg_t *c, it3rp_msg_t *answer)
         else status = IT3P_ACK_BAD_STATE;
         break;
     case IT3RP_PARAM_READ:
-    case IT3RP_PARAM_WRITE:
-        if ((uint32_t)p->offset + p->len > (uint32_t)IT3_EXPORT_BYTES) {
-            status = IT3P_ACK_BAD_OFFSET;
-        } else if (c->type == IT3RP_PARAM_READ) {
-            const uint16_t end = (uint16_t)(p->offset + p->len);
-            if (p->offset == 0u) {                  /* a new snapshot (a staged write is dropped) */
-                snapshot_take();
-                g_export_left = IT3RP_PARAM_CHUNK_MAX;   /* its first chunk at once: else its repeat would */
-            }                                           /* take the snapshot again, and again */
-            if (g_image_staged) {
-                status = IT3P_ACK_BAD_STATE;        /* the buffer holds a staged write */
-                break;
-            }
-            if (end > g_image_ready + g_export_left) return 0u;
-            if (end > g_image_ready) image_export((uint16_t)(end - g_image_ready));
+        status = param_image_read(&g_ctl, p->offset, p->len, answer->body.param.data);
+        if (status == PARAM_IMAGE_NOT_YET) return 0u;
+        if (status == IT3P_ACK_OK) {
             answer->type = IT3RP_PARAM_DATA;
             answer->body.param.offset = p->offset;
             answer->body.param.len = p->len;
-            for (i = 0u; i < p->len; i++) answer->body.param.data[i] = g_image[p->offset + i];
             return 1u;
-        } else if (!idle) {
-            status = IT3P_ACK_BAD_STATE;
-        } else {
-            g_image_staged = 1u;                    /* the snapshot's image is overwritten */
-            for (i = 0u; i < p->len; i++) g_image[p->offset + i] = p->data[i];
         }
         break;
+    case IT3RP_PARAM_WRITE:
+        status = idle ? param_image_write(p->offset, p->len, p->data) : IT3P_ACK_BAD_STATE;
+        break;
     case IT3RP_PARAM_COMMIT:
-        /* the import checks the whole image before it writes a byte: refused, the parameters stay */
-        if (!idle || !g_image_staged) {
-            status = IT3P_ACK_BAD_STATE;
-        } else {
-            status = import_status(IT3_IMPORT(&g_ctl, g_image, (uint16_t)IT3_EXPORT_BYTES));
-            image_restart();                        /* the buffer: the (last) snapshot's image again */
-        }
+        status = idle ? param_image_commit(&g_ctl) : IT3P_ACK_BAD_STATE;
         break;
     default:
         status = IT3P_ACK_UNKNOWN_TYPE;
@@ -521,7 +445,7 @@ int main(void)
     IT3_INIT(&g_ctl);
     g_overflows = IT3_OVERFLOWS(&g_ctl);
 #if ROBOT_RADIO
-    snapshot_take();                                 /* a PARAM_READ that does not start at 0 reads this */
+    param_image_init(&g_ctl);                        /* a PARAM_READ that does not start at 0 reads this */
 #endif
     if (safety_must_stop(&g_safety)) {
         robot_status.state = ROBOT_STATE_STOPPED;    /* the drivers were never enabled */
