@@ -195,7 +195,7 @@ class RadioSession:
         self._thread.start()
 
     def _run(self) -> None:
-        self.summary = self.monitor.run(None, self.commands, self.stop)
+        self.summary = self.monitor.run(None, self.commands, self.stop, end_on_close=True)
 
     def finish(self) -> dict | None:
         """The monitor stopped, its files written; its summary (a monitor that never started: failed; None:
@@ -208,23 +208,17 @@ class RadioSession:
         self.stop.set()
         self._thread.join(30)
         self.monitor.link.close()
-        summary = dict(self.summary)
-        if summary.get("stopped_by") == "link" and summary["failed"] and "commands" in summary:
-            # the run ended and closed the terminal first: an end, not a failure, unless a command was cut
-            summary["stopped_by"] = "end of run"
-            cut = [c for c in summary["commands"] if c["status"] in ("pending", "interrupted", "timeout")]
-            refused = [c for c in summary["commands"] if c["status"] not in ("ok", "pending", "interrupted", "timeout")]
-            if refused:
-                summary["failed"] = f"the robot refused --command {refused[0]['command']}: {refused[0]['status']}"
-            elif cut:
-                summary["failed"] = (f"--command {cut[-1]['command']} had no answer when the run ended "
-                                     f"({cut[-1]['attempts']} attempts)")
-            elif summary["skipped"]:
-                summary["failed"] = f"the run ended before --command {summary['skipped'][0]}"
-            else:
-                summary["failed"] = None
-            self.monitor.write(summary)
-        return summary
+        return self.summary
+
+
+def _radio_failure(monitor: dict | None, faults: tuple[tuple[str, float], ...]) -> str | None:
+    """Why the monitor's session failed, or None; a robot whose radio was unplugged at boot (--fault radio@0)
+    sends nothing, and the monitor's "nothing arrived" is then what was asked for."""
+    if monitor is None or not monitor["failed"]:
+        return None
+    if monitor["frames"] == 0 and any(kind == "radio" and at == 0 for kind, at in faults):
+        return None
+    return monitor["failed"]
 
 
 def _telemetry_sent(trace: dict[str, np.ndarray]) -> int | None:
@@ -302,7 +296,7 @@ def robot_sim(config: Config, out: Path, build_image: dict, options: RobotSimOpt
             loss = f"{options.radio_loss:.0%} loss on the air"
             save_png(monitor_figure(session.monitor.columns(), f"it3gen monitor on the virtual bridge ({loss})",
                                     FAULT_BITS), session.out / "monitor.png")
-    why = failure(summary, options.faults) or (monitor or {}).get("failed")
+    why = failure(summary, options.faults) or _radio_failure(monitor, options.faults)
     summary["failed"] = why
     write_json(out / "robot.json", summary)
     if why:

@@ -469,11 +469,13 @@ class Monitor:
 
     def run(self, duration: float | None = None, commands: Iterable[Command | str] = (),
             stop_event: threading.Event | None = None,
-            on_tick: Callable[["Monitor"], None] | None = None) -> dict:
+            on_tick: Callable[["Monitor"], None] | None = None, end_on_close: bool = False) -> dict:
         """Send ``commands`` in order (strings are parsed by :func:`parse_command`; ValueError), log until
         ``duration`` seconds from now (None: until ``stop_event``) or until ``stop_event`` is set, write the
         files, return the summary (monitor.json). A failed command skips the commands after it; the logging
-        goes on. ``on_tick(self)`` is called about twice a second from this thread (the live plot)."""
+        goes on. ``on_tick(self)`` is called about twice a second from this thread (the live plot).
+        ``end_on_close``: the port closing ends the session as ``stop_event`` does (a virtual bridge whose
+        run ended, it3gen robot-sim), and a command not answered or not sent by then fails it."""
         queue = deque(c if isinstance(c, Command) else parse_command(c) for c in commands)
         stop_event = stop_event or threading.Event()
         self._start = time.monotonic()
@@ -510,12 +512,18 @@ class Monitor:
             else:
                 stopped_by = "stop"
         except LinkError as err:
-            failed, stopped_by = failed or str(err), "link"     # a command's failure stays the reason
+            if end_on_close:
+                stopped_by = "port closed"
+            else:
+                failed, stopped_by = failed or str(err), "link"     # a command's failure stays the reason
         finally:
             status.close()
         if self._pending is not None:
             self._pending.entry["status"] = "interrupted"
         self.skipped = [c.text for c in queue]
+        if end_on_close and failed is None and (self._pending is not None or self.skipped):
+            cut = command.text if self._pending is not None else self.skipped[0]
+            failed = f"the session ended before --command {cut} was done"
         elapsed = time.monotonic() - self._start
         if failed is None and self.frames == 0:
             seen = "none seen" if self.bridge_status is None else f"radio_status {self.bridge_status.radio_status}"

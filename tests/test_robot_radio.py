@@ -128,7 +128,7 @@ def test_a_refused_command_fails_the_run(runs, tmp_path):
     params = runs[0.0] / "monitor" / "params.bin"
     proc = robot_sim(tmp_path, "--command", f"param-write={params}")          # while running: bad state
     assert proc.returncode == 1
-    assert "the robot refused --command param-write" in proc.stderr and "bad state" in proc.stderr
+    assert "--command param-write" in proc.stderr and "refused ParamWrite: bad state" in proc.stderr
     assert summary(tmp_path)["failed"]
 
 
