@@ -163,7 +163,7 @@ def test_case_list(board_test):
 def test_board_case(board_test, case):
     done = run_case(board_test, case)
     assert not done.stderr, done.stderr                      # UBSan, ASan
-    assert done.returncode == 0 and done.stdout.splitlines() == [f"PASS {case}"], done.stdout
+    assert done.returncode == 0 and done.stdout.splitlines() == [f"ok {case}"], done.stdout
 
 
 @pytest.mark.parametrize("case, text, defect", DEFECTS, ids=[f"{d[0]}-{i}" for i, d in enumerate(DEFECTS)])

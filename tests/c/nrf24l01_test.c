@@ -13,7 +13,6 @@
  * Each test prints "ok NAME" or "FAIL NAME: line N: ..." per failed check; exit status 1 on a
  * failure.  Run by tests/test_nrf24l01.py.
  */
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -21,6 +20,8 @@
 #include "it3_hal.h"
 #include "robot_hal.h"
 #include "nrf24l01.h"
+
+#include "c_test.h"
 
 #define CPU_HZ 16000000u
 #define US(x) ((uint32_t)(x) * (CPU_HZ / 1000000u))
@@ -268,22 +269,6 @@ static void model_reset(void)
 
 /* ---- the tests ---- */
 
-static const char *s_test;
-static int s_failed;
-
-static void check(int ok, int line, const char *fmt, ...)
-{
-    va_list ap;
-    if (ok) return;
-    s_failed = 1;
-    printf("FAIL %s: line %d: ", s_test, line);
-    va_start(ap, fmt);
-    vprintf(fmt, ap);
-    va_end(ap);
-    printf("\n");
-}
-
-#define CHECK(cond, ...) check((cond) != 0, __LINE__, __VA_ARGS__)
 
 static nrf24l01_config_t config(uint8_t role)
 {
@@ -653,10 +638,7 @@ static void test_retry_init(void)
           (unsigned long)(s_now - t0));
 }
 
-static const struct {
-    const char *name;
-    void (*run)(void);
-} s_tests[] = {
+static const c_test_t s_tests[] = {
     {"init_registers", test_init_registers},
     {"init_prx", test_init_prx},
     {"missing_part", test_missing_part},
@@ -675,38 +657,7 @@ static const struct {
     {"retry_init", test_retry_init},
 };
 
-#define TESTS (sizeof s_tests / sizeof s_tests[0])
-
-static int run(size_t i)
-{
-    s_test = s_tests[i].name;
-    s_failed = 0;
-    s_tests[i].run();
-    if (!s_failed) printf("ok %s\n", s_test);
-    return s_failed;
-}
-
 int main(int argc, char **argv)
 {
-    size_t i;
-    int a, failed = 0;
-    if (argc == 2 && strcmp(argv[1], "--list") == 0) {
-        for (i = 0u; i < TESTS; i++) printf("%s\n", s_tests[i].name);
-        return 0;
-    }
-    if (argc == 1) {
-        for (i = 0u; i < TESTS; i++) failed |= run(i);
-        return failed;
-    }
-    for (a = 1; a < argc; a++) {
-        for (i = 0u; i < TESTS && strcmp(argv[a], s_tests[i].name) != 0; i++) {
-        }
-        if (i == TESTS) {
-            printf("FAIL %s: no such test\n", argv[a]);
-            failed = 1;
-        } else {
-            failed |= run(i);
-        }
-    }
-    return failed;
+    return c_test_main(s_tests, sizeof s_tests / sizeof s_tests[0], NULL, argc, argv);
 }

@@ -9,7 +9,6 @@
  * Each test prints "ok NAME" or one "FAIL NAME: line N: ..." per failed check; the exit
  * status is 1 if any check failed.  Run by tests/test_robot_avr_board.py.
  */
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -20,13 +19,12 @@
 #include "regmodel.h"
 #include "robot_hal.h"
 
+#include "../c_test.h"
+
 #define TICKS_PER_MS 16000u
 #define BIT(n) ((uint8_t)(1u << (n)))
 
 #define HAL_CYCLES_COST 40u              /* cycles a hal_cycles() call takes on the AVR, about */
-
-static const char *s_test;
-static int s_failed;
 
 /* The board's only other dependency: hal_cycles, the CPU cycles (the model's clock).  A call
  * takes time (its TCNT1 and TIFR1 accesses and arithmetic), in which interrupts are taken. */
@@ -38,24 +36,11 @@ uint32_t hal_cycles(void)
 
 void regmodel_hung(void)
 {
-    printf("FAIL %s: the model's clock passed %lu cycles: a wait without end\n", s_test,
+    printf("FAIL %s: the model's clock passed %lu cycles: a wait without end\n", c_test_name,
            (unsigned long)REGMODEL_CLOCK_LIMIT);
     exit(1);
 }
 
-static void check(int ok, int line, const char *fmt, ...)
-{
-    va_list ap;
-    if (ok) return;
-    s_failed = 1;
-    printf("FAIL %s: line %d: ", s_test, line);
-    va_start(ap, fmt);
-    vprintf(fmt, ap);
-    va_end(ap);
-    printf("\n");
-}
-
-#define CHECK(cond, ...) check((cond) != 0, __LINE__, __VA_ARGS__)
 
 /* The state after reset and hal_init: Timer1 clk/1 with its overflow interrupt, USART0 on. */
 static void boot(void)
@@ -82,7 +67,7 @@ static void check_intervals(uint8_t ch, uint32_t from, uint32_t interval, int li
     const regmodel_steps_t *c = &regmodel_pins()->ch[ch];
     uint32_t k;
     for (k = from + 1u; k < c->n; k++) {
-        check(c->rise[k] - c->rise[k - 1u] == interval, line, "ch %u: rise %lu after %lu cycles, not %lu",
+        c_check(c->rise[k] - c->rise[k - 1u] == interval, line, "ch %u: rise %lu after %lu cycles, not %lu",
               (unsigned)ch, (unsigned long)k, (unsigned long)(c->rise[k] - c->rise[k - 1u]), (unsigned long)interval);
     }
 }
@@ -242,7 +227,7 @@ static void check_position_by_dir(int line)
     int32_t want = 0;
     uint32_t k;
     for (k = 0u; k < c->n; k++) want += c->dir_high[k] ? 1 : -1;
-    check(c->n == c->pulses && robot_stepper_position(0) == want, line, "position %ld, the pulses by DIR %ld",
+    c_check(c->n == c->pulses && robot_stepper_position(0) == want, line, "position %ld, the pulses by DIR %ld",
           (long)robot_stepper_position(0), (long)want);
 }
 
@@ -256,29 +241,29 @@ static void check_retime(uint32_t from, uint32_t after, uint32_t to, uint8_t rev
     if (to < ROBOT_STEP_MIN_TICKS) to = ROBOT_STEP_MIN_TICKS;
     run_to_pulses(0u, k.n0 + 4u, 5u * (to + from));
     regmodel_run(100u);
-    check(c->n == k.n0 + 4u, line, "from %lu, %lu after a pulse, to %lu: %lu pulses after the command, not 4",
+    c_check(c->n == k.n0 + 4u, line, "from %lu, %lu after a pulse, to %lu: %lu pulses after the command, not 4",
           (unsigned long)from, (unsigned long)after, (unsigned long)to, (unsigned long)(c->n - k.n0));
     if (c->n != k.n0 + 4u) return;
-    check(next_pulse_ok(&k, c->rise[k.n0], to), line,
+    c_check(next_pulse_ok(&k, c->rise[k.n0], to), line,
           "from %lu, %lu after a pulse, to %lu: the next pulse %lu after the last, the command %lu..%lu after it",
           (unsigned long)from, (unsigned long)after, (unsigned long)to, (unsigned long)(c->rise[k.n0] - k.last),
           (unsigned long)(k.tc - k.last), (unsigned long)(k.tc_end - k.last));
     check_intervals(0u, k.n0, to, line);
     for (i = 0u; i < c->n; i++) {
         uint8_t want = i < k.n0 ? 1u : (uint8_t)!reverse;
-        check(c->dir_high[i] == want, line, "from %lu, %lu after a pulse, to %lu: pulse %lu with DIR %u",
+        c_check(c->dir_high[i] == want, line, "from %lu, %lu after a pulse, to %lu: pulse %lu with DIR %u",
               (unsigned long)from, (unsigned long)after, (unsigned long)to, (unsigned long)i, (unsigned)c->dir_high[i]);
     }
-    check(c->dir_changes == k.dir_changes + (reverse ? 1u : 0u), line, "DIR changed %lu times at the command",
+    c_check(c->dir_changes == k.dir_changes + (reverse ? 1u : 0u), line, "DIR changed %lu times at the command",
           (unsigned long)(c->dir_changes - k.dir_changes));
     if (reverse) {
         setup = c->rise[k.n0] - c->last_dir_change;
-        check(c->last_dir_change >= k.tc && c->last_dir_change <= k.tc_end, line, "DIR not changed by the command");
-        check(setup + (k.tc_end - k.tc) >= ROBOT_STEP_MIN_TICKS, line, "DIR set up %lu cycles before the pulse",
+        c_check(c->last_dir_change >= k.tc && c->last_dir_change <= k.tc_end, line, "DIR not changed by the command");
+        c_check(setup + (k.tc_end - k.tc) >= ROBOT_STEP_MIN_TICKS, line, "DIR set up %lu cycles before the pulse",
               (unsigned long)setup);
     }
-    check(c->dir_while_high == 0u, line, "DIR changed while STEP was high");
-    check(robot_stepper_position(0) == (int32_t)k.n0 - (reverse ? 4 : -4), line, "position %ld, not %ld",
+    c_check(c->dir_while_high == 0u, line, "DIR changed while STEP was high");
+    c_check(robot_stepper_position(0) == (int32_t)k.n0 - (reverse ? 4 : -4), line, "position %ld, not %ld",
           (long)robot_stepper_position(0), (long)((int32_t)k.n0 - (reverse ? 4 : -4)));
 }
 
@@ -595,7 +580,7 @@ static void check_burst(const uint8_t *data, int line)
 {
     int k;
     for (k = 0; k < 14; k++) {
-        check(data[k] == regmodel_twi()->regs[0x3B + k], line, "byte %d: %02X, not %02X", k, data[k],
+        c_check(data[k] == regmodel_twi()->regs[0x3B + k], line, "byte %d: %02X, not %02X", k, data[k],
               regmodel_twi()->regs[0x3B + k]);
     }
 }
@@ -1105,7 +1090,7 @@ static void test_radio_irq(void)
     CHECK(v == 0u, "IRQ released again: %u", v);
 }
 
-static const struct { const char *name; void (*run)(void); } s_tests[] = {
+static const c_test_t s_tests[] = {
     {"stepper_init", test_stepper_init},
     {"stepper_enable", test_stepper_enable},
     {"stepper_forward_left", test_stepper_forward_left},
@@ -1144,39 +1129,13 @@ static const struct { const char *name; void (*run)(void); } s_tests[] = {
     {"radio_irq", test_radio_irq},
 };
 
-#define TESTS (sizeof s_tests / sizeof s_tests[0])
-
-static int run(size_t i)
+/* After each test: what the register model saw (an access it does not allow). */
+static void model_errors(void)
 {
-    s_test = s_tests[i].name;
-    s_failed = 0;
-    s_tests[i].run();
     CHECK(regmodel_error() == 0, "the model saw: %s", regmodel_error());
-    if (!s_failed) printf("ok %s\n", s_test);
-    return s_failed;
 }
 
 int main(int argc, char **argv)
 {
-    size_t i;
-    int a, failed = 0;
-    if (argc == 2 && strcmp(argv[1], "--list") == 0) {
-        for (i = 0u; i < TESTS; i++) printf("%s\n", s_tests[i].name);
-        return 0;
-    }
-    if (argc == 1) {
-        for (i = 0u; i < TESTS; i++) failed |= run(i);
-        return failed;
-    }
-    for (a = 1; a < argc; a++) {
-        for (i = 0u; i < TESTS && strcmp(argv[a], s_tests[i].name) != 0; i++) {
-        }
-        if (i == TESTS) {
-            printf("FAIL %s: no such test\n", argv[a]);
-            failed = 1;
-        } else {
-            failed |= run(i);
-        }
-    }
-    return failed;
+    return c_test_main(s_tests, sizeof s_tests / sizeof s_tests[0], model_errors, argc, argv);
 }

@@ -9,12 +9,13 @@
  * Every case also fails on any error the model counted (an unexpected register, a clock off, an
  * I2C sequence out of order...).  tests/test_robot_stm32_board.py runs them all.
  */
-#include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "robot_hal.h"
 #include "regmodel.h"
+
+#include "../c_test.h"
 
 #define HCLK        72000000u
 #define LEFT        0u
@@ -33,23 +34,6 @@
 #define CSR_WWDG    (1u << 30)
 #define CSR_LPWR    (1u << 31)
 
-static const char *s_case;
-static unsigned s_failures;
-
-static void check(int ok, int line, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static void check(int ok, int line, const char *fmt, ...)
-{
-    va_list ap;
-    if (ok) return;
-    s_failures++;
-    printf("FAIL %s: line %d: ", s_case, line);
-    va_start(ap, fmt);
-    vprintf(fmt, ap);
-    va_end(ap);
-    printf("\n");
-}
-
-#define CHECK(ok, ...) check((ok) != 0, __LINE__, __VA_ARGS__)
 
 /* ---- time and pins ------------------------------------------------------------------------------- */
 
@@ -373,10 +357,10 @@ static void check_retime(uint32_t from, uint32_t after_us, uint32_t to, uint8_t 
     t1 = now();
     n = edges(PIN_STEP(LEFT), 1u, k.t0, t1, t, MAX_RISES);
     nb = k.n_before;
-    check(n >= nb + 4u && n <= nb + 5u, line, "from %u, %u us after a pulse, to %u: %u pulses after the command",
+    c_check(n >= nb + 4u && n <= nb + 5u, line, "from %u, %u us after a pulse, to %u: %u pulses after the command",
           (unsigned)from, (unsigned)after_us, (unsigned)to, n - nb);
     if (n < nb + 4u) return;
-    check(next_pulse_ok(&k, t[nb], to), line,
+    c_check(next_pulse_ok(&k, t[nb], to), line,
           "from %u, %u us after a pulse, to %u: the next pulse %ld us after the last, the command %ld..%ld us after it",
           (unsigned)from, (unsigned)after_us, (unsigned)to, to_us(t[nb] - k.last), to_us(k.tc - k.last),
           to_us(k.tc_end - k.last));
@@ -385,15 +369,15 @@ static void check_retime(uint32_t from, uint32_t after_us, uint32_t to, uint8_t 
     check_pulses(LEFT, t, nb, 1);
     check_pulses(LEFT, t + nb, n - nb, reverse ? 0 : 1);
     dir_edges = edges(PIN_DIR(LEFT), 0u, k.t0, t1, NULL, 0u) + edges(PIN_DIR(LEFT), 1u, k.t0, t1, NULL, 0u);
-    check(dir_edges == k.dir_edges + (reverse ? 1u : 0u), line, "DIR changed %u times at the command",
+    c_check(dir_edges == k.dir_edges + (reverse ? 1u : 0u), line, "DIR changed %u times at the command",
           dir_edges - k.dir_edges);
     if (reverse) {
         dir_at = edge_after(PIN_DIR(LEFT), k.tc);
-        check(dir_at >= k.tc && dir_at <= k.tc_end, line, "DIR not changed by the command");
-        check(t[nb] - dir_at + (k.tc_end - k.tc) >= us(MIN_US), line, "DIR set up %ld us before the pulse",
+        c_check(dir_at >= k.tc && dir_at <= k.tc_end, line, "DIR not changed by the command");
+        c_check(t[nb] - dir_at + (k.tc_end - k.tc) >= us(MIN_US), line, "DIR set up %ld us before the pulse",
               to_us(t[nb] - dir_at));
     }
-    check(robot_stepper_position(LEFT) == (int32_t)nb + (reverse ? -1 : 1) * (int32_t)(n - nb), line,
+    c_check(robot_stepper_position(LEFT) == (int32_t)nb + (reverse ? -1 : 1) * (int32_t)(n - nb), line,
           "position %ld, want %ld", (long)robot_stepper_position(LEFT),
           (long)((int32_t)nb + (reverse ? -1 : 1) * (int32_t)(n - nb)));
 }
@@ -1269,13 +1253,8 @@ static void case_model_errors(void)
 
 /* ---- main ----------------------------------------------------------------------------------------------------- */
 
-typedef struct {
-    const char *name;
-    void (*run)(void);
-} test_case_t;
-
 #define CASE(n) {#n, case_##n}
-static const test_case_t cases[] = {
+static const c_test_t cases[] = {
     CASE(step_init), CASE(step_en_polarity), CASE(step_forward), CASE(step_reverse),
     CASE(step_long_intervals), CASE(step_min_clamp), CASE(step_retime_shorter), CASE(step_retime_longer),
     CASE(step_retime_reverse), CASE(step_retime_due), CASE(step_retime_from_standstill), CASE(step_retime_sweep),
@@ -1291,22 +1270,14 @@ static const test_case_t cases[] = {
     CASE(spi_init), CASE(spi_hsi_clock), CASE(spi_transfer), CASE(spi_stuck), CASE(radio_ce), CASE(radio_irq),
 };
 
+/* After each case: what the register model saw (an access it does not allow). */
+static void model_errors(void)
+{
+    regmodel_sync();
+    CHECK(regmodel.errors == 0u, "model: %u errors, the first: %s", regmodel.errors, regmodel.first_error);
+}
+
 int main(int argc, char **argv)
 {
-    size_t i;
-    if (argc == 2 && strcmp(argv[1], "--list") == 0) {
-        for (i = 0u; i < sizeof cases / sizeof cases[0]; i++) printf("%s\n", cases[i].name);
-        return 0;
-    }
-    for (i = 0u; argc == 2 && i < sizeof cases / sizeof cases[0]; i++) {
-        if (strcmp(argv[1], cases[i].name) != 0) continue;
-        s_case = cases[i].name;
-        cases[i].run();
-        regmodel_sync();
-        CHECK(regmodel.errors == 0u, "model: %u errors, the first: %s", regmodel.errors, regmodel.first_error);
-        if (s_failures == 0u) printf("PASS %s\n", s_case);
-        return s_failures == 0u ? 0 : 1;
-    }
-    fprintf(stderr, "usage: %s CASE | --list\n", argv[0]);
-    return 2;
+    return c_test_main(cases, sizeof cases / sizeof cases[0], model_errors, argc, argv);
 }
