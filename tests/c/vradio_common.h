@@ -11,6 +11,7 @@
 
 #include "it3_hal.h"
 #include "nrf24l01.h"
+#include "robot_hal.h"
 
 #ifndef VRADIO_RETRANSMITS
 #define VRADIO_RETRANSMITS 15u
@@ -78,6 +79,22 @@ static inline void vradio_put_num(int32_t v, char c)
     } while (u);
     while (n) hal_uart_putc((uint8_t)digits[--n]);
     hal_uart_putc((uint8_t)c);
+}
+
+/* The boot of both programs: the HAL, the SPI, the radio in this role; "I <nrf24l01_init> <its cycles>". */
+static inline int8_t vradio_boot(uint8_t role)
+{
+    const nrf24l01_config_t config = vradio_config(role);
+    uint32_t started;
+    int8_t rc;
+    hal_init();
+    robot_spi_init();
+    started = hal_cycles();
+    rc = nrf24l01_init(&config);
+    vradio_puts("I ");
+    vradio_put_num(rc, ' ');
+    vradio_put_num((int32_t)(hal_cycles() - started), '\n');
+    return rc;
 }
 
 #endif /* VRADIO_COMMON_H */

@@ -12,19 +12,10 @@
 
 int main(void)
 {
-    const nrf24l01_config_t config = vradio_config(NRF24L01_PRX);
+    const int8_t rc = vradio_boot(NRF24L01_PRX);
     uint8_t buf[NRF24L01_PAYLOAD];
     uint16_t k, next_ack = 0u;
     uint8_t byte;
-    uint32_t started;
-    int8_t rc;
-    hal_init();
-    robot_spi_init();
-    started = hal_cycles();
-    rc = nrf24l01_init(&config);
-    vradio_puts("I ");
-    vradio_put_num(rc, ' ');
-    vradio_put_num((int32_t)(hal_cycles() - started), '\n');
     vradio_fill(buf, next_ack++, vradio_ack_byte);
     if (rc == NRF24L01_OK) (void)nrf24l01_queue_ack(buf);
     for (;;) {

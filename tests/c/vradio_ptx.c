@@ -10,6 +10,7 @@
 #include <stdint.h>
 
 #include "robot_hal.h"
+#include "telemetry.h"        /* robot_status_t */
 #include "vradio_common.h"
 
 #ifndef VRADIO_PACKETS
@@ -18,15 +19,6 @@
 #ifndef VRADIO_GAP_US
 #define VRADIO_GAP_US 2000u
 #endif
-
-typedef struct {
-    uint32_t period;
-    int32_t r_um, y_um, u_mN, rate;
-    uint32_t work_cycles_max;
-    uint16_t faults, misses;
-    uint8_t state;
-    uint8_t pad[3];
-} robot_status_t;
 
 volatile robot_status_t robot_status;
 
@@ -44,19 +36,10 @@ static void ack_payloads(void)
 
 int main(void)
 {
-    const nrf24l01_config_t config = vradio_config(NRF24L01_PTX);
+    const int8_t rc = vradio_boot(NRF24L01_PTX);
     const nrf24l01_counters_t *c;
     uint8_t payload[NRF24L01_PAYLOAD];
     uint16_t k;
-    uint32_t started;
-    int8_t rc;
-    hal_init();
-    robot_spi_init();
-    started = hal_cycles();
-    rc = nrf24l01_init(&config);
-    vradio_puts("I ");
-    vradio_put_num(rc, ' ');
-    vradio_put_num((int32_t)(hal_cycles() - started), '\n');
     for (k = 0u; rc == NRF24L01_OK && k < VRADIO_PACKETS; k++) {
         uint32_t sent_at, done_at;
         int8_t result;
