@@ -115,6 +115,16 @@ def compile_c(args: list, cwd: Path | None = None) -> None:
     assert done.returncode == 0 and not done.stderr.strip(), f"{' '.join(map(str, args))}\n{done.stderr[-3000:]}"
 
 
+def run_lines(exe: Path, lines: list[str]) -> list[str]:
+    """Run a host C harness that reads commands on stdin, one a line; its output lines. It must exit 0 with
+    nothing on stderr (sanitizers stop at their first finding and print it there)."""
+    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, timeout=60,
+                       env={"ASAN_OPTIONS": "abort_on_error=1:detect_leaks=1", "UBSAN_OPTIONS": "print_stacktrace=1"})
+    assert r.returncode == 0, f"harness failed ({r.returncode}):\n{r.stderr[-3000:]}"
+    assert not r.stderr, r.stderr[-3000:]
+    return r.stdout.splitlines()
+
+
 EMULATORS = ("qemu-system-arm", "qemu-system-avr", "simavr")
 
 

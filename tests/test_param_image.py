@@ -10,7 +10,6 @@ imports exactly the bytes staged, once.
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -18,7 +17,7 @@ import pytest
 from codegen.compiler import CFLAGS
 from hil.protocol import AckStatus, crc16
 
-from conftest import ROOT, compile_c
+from conftest import ROOT, compile_c, run_lines
 
 APP = ROOT / "firmware" / "apps" / "patrol_robot"
 CORE = ROOT / "firmware" / "core"
@@ -47,10 +46,8 @@ def harness(tmp_path_factory) -> Path:
 
 
 def run(exe: Path, *lines: str) -> list[tuple[str, int, bytes]]:
-    proc = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, timeout=30)
-    assert proc.returncode == 0, proc.stderr
     out = []
-    for line in proc.stdout.splitlines():
+    for line in run_lines(exe, list(lines)):
         kind, *rest = line.split()
         if kind == "import":
             out.append((kind, 0, bytes.fromhex(rest[0])))

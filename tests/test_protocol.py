@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from hil import protocol as P
 
-from conftest import compile_c, require_tool
+from conftest import compile_c, require_tool, run_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "firmware" / "core"
@@ -296,12 +296,6 @@ def harness_asan(harness_dir):
     return exe
 
 
-def run_harness(exe: Path, lines: list[str]) -> list[str]:
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, timeout=60,
-                       env={"ASAN_OPTIONS": "abort_on_error=1:detect_leaks=1", "UBSAN_OPTIONS": "print_stacktrace=1"})
-    assert r.returncode == 0, f"harness failed ({r.returncode}):\n{r.stderr[-3000:]}"
-    assert not r.stderr, r.stderr[-3000:]
-    return r.stdout.splitlines()
 
 
 def hexarg(b: bytes) -> str:
@@ -310,7 +304,7 @@ def hexarg(b: bytes) -> str:
 
 def c_decode(exe: Path, streams: list[bytes]) -> list[tuple[list[P.Frame], dict[str, int]]]:
     """Decode each stream with a fresh C receiver: (frames, counters) per stream."""
-    out = run_harness(exe, [f"D {hexarg(s)}" for s in streams])
+    out = run_lines(exe, [f"D {hexarg(s)}" for s in streams])
     results, frames = [], []
     for line in out:
         tag, *f = line.split()
@@ -331,7 +325,7 @@ def py_decode(stream: bytes) -> tuple[list[P.Frame], dict[str, int]]:
 
 
 def test_c_selftest_and_sizes(harness):
-    out = run_harness(harness, ["T", "S"])
+    out = run_lines(harness, ["T", "S"])
     assert out[0] == "T ok"
     _, rx, frame = out[1].split()
     assert int(rx) <= 224 and int(frame) <= 206
@@ -339,7 +333,7 @@ def test_c_selftest_and_sizes(harness):
 
 def test_c_vectors_encode(harness):
     frames = VECTORS["frames"]
-    out = run_harness(harness, [f"E {v['type']} {v['seq']} {hexarg(bytes.fromhex(v['payload_hex']))}"
+    out = run_lines(harness, [f"E {v['type']} {v['seq']} {hexarg(bytes.fromhex(v['payload_hex']))}"
                                 for v in frames] + [f"E 1 0 {'aa' * 201}"])
     assert out[:-1] == [v["encoded_hex"] for v in frames]
     assert out[-1] == "ERR"                                   # len > IT3P_MAX_PAYLOAD
@@ -358,7 +352,7 @@ def test_c_vectors_decode(harness):
 
 def test_c_cobs_vectors(harness):
     cobs = VECTORS["cobs"]
-    out = run_harness(harness, [f"X {hexarg(bytes.fromhex(v['data_hex']))}" for v in cobs]
+    out = run_lines(harness, [f"X {hexarg(bytes.fromhex(v['data_hex']))}" for v in cobs]
                       + [f"Y {hexarg(bytes.fromhex(v['encoded_hex']))}" for v in cobs]
                       + ["Y 0511", "Y 031100", "K 313233343536373839"])
     n = len(cobs)
@@ -425,7 +419,7 @@ def test_c_and_python_decoders_agree_hypothesis(harness, streams):
 
 
 def test_c_fuzz_under_asan_ubsan(harness_asan):
-    out = run_harness(harness_asan, ["T"] + [f"Z {seed} 150000" for seed in (1, 2, 3, 0xDEADBEEF)])
+    out = run_lines(harness_asan, ["T"] + [f"Z {seed} 150000" for seed in (1, 2, 3, 0xDEADBEEF)])
     assert out[0] == "T ok"
     for line in out[1:]:
         tag, ok, fed, frames, *_ = line.split()

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from hil import radio as R
 
-from conftest import compile_c, require_tool
+from conftest import compile_c, require_tool, run_lines
 from hil.protocol import AckStatus, crc16
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -233,11 +233,7 @@ def harness(tmp_path_factory):
 
 
 def run_harness(exe: Path, lines: list[str]) -> list[str]:
-    r = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, timeout=60,
-                       env={"ASAN_OPTIONS": "abort_on_error=1:detect_leaks=1", "UBSAN_OPTIONS": "print_stacktrace=1"})
-    assert r.returncode == 0, f"harness failed ({r.returncode}):\n{r.stderr[-3000:]}"
-    assert not r.stderr, r.stderr[-3000:]
-    out = r.stdout.splitlines()
+    out = run_lines(exe, lines)
     assert len(out) == len(lines)
     return out
 

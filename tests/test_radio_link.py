@@ -13,7 +13,6 @@ the answer waits for the next free slot.
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -22,7 +21,7 @@ from codegen.compiler import CFLAGS
 from hil import radio
 from hil.protocol import AckStatus, MsgType
 
-from conftest import ROOT, compile_c
+from conftest import ROOT, compile_c, run_lines
 
 APP = ROOT / "firmware" / "apps" / "patrol_robot"
 CORE = ROOT / "firmware" / "core"
@@ -50,10 +49,8 @@ def harness(tmp_path_factory) -> Path:
 
 def run(exe: Path, *lines: str) -> tuple[list[tuple[int, object]], list[tuple[int, int]], list[list[int]]]:
     """The script's payloads sent (decoded: (seq, message)), commands executed ((type, seq)) and counters."""
-    proc = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, timeout=30)
-    assert proc.returncode == 0, proc.stderr
     sent, executed, counters = [], [], []
-    for line in proc.stdout.splitlines():
+    for line in run_lines(exe, list(lines)):
         kind, *rest = line.split()
         if kind == "tx":
             sent.append(radio.decode(bytes.fromhex(rest[0])))
