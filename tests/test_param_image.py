@@ -52,7 +52,7 @@ def run(exe: Path, *lines: str) -> list[tuple[str, int, bytes]]:
         if kind == "import":
             out.append((kind, 0, bytes.fromhex(rest[0])))
         else:
-            out.append((kind, int(rest[0]), bytes.fromhex(rest[1]) if len(rest) > 1 else b""))
+            out.append((kind, int(rest[0]), bytes.fromhex(rest[1]) if len(rest) > 1 and rest[1] != "-" else b""))
     return out
 
 

@@ -13,13 +13,14 @@
 
 #include "param_image.h"
 
+#include "c_hex.h"
+
 static it3_stub_state_t g_ctl;
 
 int stub_import(it3_stub_state_t *s, const uint8_t *buf, uint16_t len)
 {
-    uint16_t i;
     printf("import ");
-    for (i = 0; i < len; i++) printf("%02x", buf[i]);
+    c_hex_print(buf, len);
     printf("\n");
     memcpy(s->b, buf, sizeof s->b);
     return 0;
@@ -44,20 +45,16 @@ int main(void)
             param_image_slot_begin();
             param_image_slot_end();
         } else if (sscanf(line, "read %u %u", &a, &b) == 2) {
-            uint8_t data[64], status, i;
+            uint8_t data[64], status;
             param_image_slot_begin();
             status = param_image_read(&g_ctl, (uint16_t)a, (uint8_t)b, data);
             param_image_slot_end();
             printf("read %u ", (unsigned)status);
-            for (i = 0; status == 0u && i < b; i++) printf("%02x", data[i]);
+            c_hex_print(data, status == 0u ? b : 0u);
             printf("\n");
         } else if (sscanf(line, "write %u %255s", &a, hex) == 2) {
             uint8_t data[128];
-            unsigned n = (unsigned)strlen(hex) / 2u, i, byte;
-            for (i = 0; i < n && i < sizeof data; i++) {
-                if (sscanf(hex + 2u * i, "%2x", &byte) != 1) return 2;
-                data[i] = (uint8_t)byte;
-            }
+            const size_t n = c_hex_parse(hex, data, sizeof data, "param_image_test");
             printf("write %u\n", (unsigned)param_image_write((uint16_t)a, (uint8_t)n, data));
         } else if (strncmp(line, "commit", 6) == 0) {
             printf("commit %u\n", (unsigned)param_image_commit(&g_ctl));

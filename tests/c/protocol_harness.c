@@ -23,6 +23,8 @@
 
 #include "it3_protocol.h"
 
+#include "c_hex.h"
+
 #define LINE_MAX_CHARS (1u << 21)
 #define DATA_MAX (LINE_MAX_CHARS / 2u)
 
@@ -38,47 +40,10 @@ static uint8_t enc[DATA_MAX + DATA_MAX / 254u + 8u];
         }                                                                             \
     } while (0)
 
-static int hexval(char c)
-{
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-    return -1;
-}
-
 /* Parses a hex token ("-" = empty) into data; returns the byte count. */
 static size_t parse_hex(const char *tok)
 {
-    size_t n = 0, i, len;
-    if (tok == NULL) {
-        fprintf(stderr, "protocol_harness: missing hex argument\n");
-        exit(2);
-    }
-    if (strcmp(tok, "-") == 0) return 0;
-    len = strlen(tok);
-    if (len % 2u != 0u || len / 2u > DATA_MAX) {
-        fprintf(stderr, "protocol_harness: bad hex token\n");
-        exit(2);
-    }
-    for (i = 0; i < len; i += 2u) {
-        int hi = hexval(tok[i]), lo = hexval(tok[i + 1u]);
-        if (hi < 0 || lo < 0) {
-            fprintf(stderr, "protocol_harness: bad hex digit\n");
-            exit(2);
-        }
-        data[n++] = (uint8_t)(hi * 16 + lo);
-    }
-    return n;
-}
-
-static void print_hex(const uint8_t *p, size_t n)
-{
-    size_t i;
-    if (n == 0u) {
-        fputs("-", stdout);
-        return;
-    }
-    for (i = 0; i < n; i++) printf("%02x", p[i]);
+    return c_hex_parse(tok, data, DATA_MAX, "protocol_harness");
 }
 
 static void print_counters(const it3p_rx_t *rx)
@@ -151,7 +116,7 @@ static void cmd_encode(void)
     memcpy(f.payload, data, len);
     n = encode_checked(&f, out, sizeof out);
     CHECK(n != 0u);
-    print_hex(out, n);
+    c_hex_print(out, n);
     putchar('\n');
 }
 
@@ -165,7 +130,7 @@ static void cmd_decode(void)
         if (it3p_rx_byte(&rx, data[i], &f)) {
             CHECK(f.len <= IT3P_MAX_PAYLOAD);
             printf("F %u %u ", (unsigned)f.type, (unsigned)f.seq);
-            print_hex(f.payload, f.len);
+            c_hex_print(f.payload, f.len);
             putchar('\n');
         }
         CHECK(rx.n <= sizeof rx.buf);
@@ -180,7 +145,7 @@ static void cmd_cobs_encode(void)
     CHECK(m != 0u && m <= n + n / 254u + 1u);
     if (n != 0u && 2u * m <= sizeof enc)      /* cap one short: refused */
         CHECK(it3p_cobs_encode(data, n, enc + m, m - 1u) == 0u);
-    print_hex(enc, m);
+    c_hex_print(enc, m);
     putchar('\n');
 }
 
@@ -192,7 +157,7 @@ static void cmd_cobs_decode(void)
         return;
     }
     CHECK(m <= n);
-    print_hex(data, m);
+    c_hex_print(data, m);
     putchar('\n');
 }
 

@@ -21,6 +21,8 @@
 
 #include "it3_radio.h"
 
+#include "c_hex.h"
+
 #define LINE_CHARS 4096u
 
 static char line[LINE_CHARS];
@@ -41,44 +43,10 @@ static long long next_int(void)
     return v;
 }
 
-static int hexval(char c)
-{
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    return -1;
-}
-
-/* Parses the next token as hex ("-" = empty) into out (at most cap bytes); returns the count. */
+/* The next token as hex into out (at most cap bytes); the count. */
 static size_t next_hex(uint8_t *out, size_t cap)
 {
-    char *tok = strtok(NULL, " \t\r\n");
-    size_t len, i;
-    if (tok == NULL) {
-        fprintf(stderr, "radio_harness: missing hex\n");
-        exit(2);
-    }
-    if (strcmp(tok, "-") == 0) return 0;
-    len = strlen(tok);
-    if (len % 2u != 0u || len / 2u > cap) {
-        fprintf(stderr, "radio_harness: bad hex token\n");
-        exit(2);
-    }
-    for (i = 0; i < len; i += 2u) {
-        int hi = hexval(tok[i]), lo = hexval(tok[i + 1u]);
-        if (hi < 0 || lo < 0) {
-            fprintf(stderr, "radio_harness: bad hex digit\n");
-            exit(2);
-        }
-        out[i / 2u] = (uint8_t)(hi * 16 + lo);
-    }
-    return len / 2u;
-}
-
-static void print_hex(const uint8_t *p, size_t n)
-{
-    size_t i;
-    if (n == 0u) fputs("-", stdout);
-    for (i = 0; i < n; i++) printf("%02x", p[i]);
+    return c_hex_parse(strtok(NULL, " \t\r\n"), out, cap, "radio_harness");
 }
 
 static void read_fields(it3rp_msg_t *m)
@@ -143,7 +111,7 @@ static void print_fields(const it3rp_msg_t *m)
         break;
     case IT3RP_PARAM_WRITE: case IT3RP_PARAM_DATA:
         printf(" %u ", (unsigned)m->body.param.offset);
-        print_hex(m->body.param.data, m->body.param.len);
+        c_hex_print(m->body.param.data, m->body.param.len);
         break;
     case IT3RP_SET_AMPLITUDE:
         printf(" %lu", (unsigned long)m->body.amplitude_q16);
@@ -170,7 +138,7 @@ int main(void)
             read_fields(&m);
             rc = it3rp_encode(&m, payload);
             if (rc != IT3RP_OK) printf("ERR %d", rc);
-            else print_hex(payload, sizeof payload);
+            else c_hex_print(payload, sizeof payload);
         } else if (strcmp(cmd, "D") == 0) {
             size_t n = next_hex(in, sizeof in);
             rc = it3rp_decode(in, n, &m);
@@ -183,7 +151,7 @@ int main(void)
                 if (rc != IT3RP_OK) printf(" ERR %d", rc);
                 else {
                     fputs(" ", stdout);
-                    print_hex(payload, sizeof payload);
+                    c_hex_print(payload, sizeof payload);
                 }
             }
         } else if (strcmp(cmd, "I") == 0) {

@@ -15,6 +15,8 @@
 #include "nrf24l01.h"
 #include "radio_link.h"
 
+#include "c_hex.h"
+
 #define FIFO 3
 
 static uint8_t g_rx[FIFO][NRF24L01_PAYLOAD];
@@ -25,10 +27,9 @@ int8_t nrf24l01_init(const nrf24l01_config_t *config) { (void)config; return NRF
 
 int8_t nrf24l01_send(const uint8_t payload[NRF24L01_PAYLOAD])
 {
-    unsigned i;
     if (g_busy) return NRF24L01_ERR_STATE;
     printf("tx ");
-    for (i = 0; i < NRF24L01_PAYLOAD; i++) printf("%02x", payload[i]);
+    c_hex_print(payload, NRF24L01_PAYLOAD);
     printf("\n");
     return NRF24L01_OK;
 }
@@ -67,17 +68,6 @@ uint8_t robot_command(const it3rp_msg_t *command, it3rp_msg_t *answer)
     return 1u;
 }
 
-static int hex_payload(const char *hex, uint8_t out[NRF24L01_PAYLOAD])
-{
-    unsigned i, byte;
-    if (strlen(hex) < 2u * NRF24L01_PAYLOAD) return 0;
-    for (i = 0; i < NRF24L01_PAYLOAD; i++) {
-        if (sscanf(hex + 2u * i, "%2x", &byte) != 1) return 0;
-        out[i] = (uint8_t)byte;
-    }
-    return 1;
-}
-
 int main(void)
 {
     char line[256], arg[128];
@@ -86,7 +76,8 @@ int main(void)
     while (fgets(line, sizeof line, stdin)) {
         n++;
         if (sscanf(line, "rx %127s", arg) == 1) {
-            if (g_rx_n == FIFO || !hex_payload(arg, g_rx[g_rx_n])) return 2;
+            if (g_rx_n == FIFO || c_hex_parse(arg, g_rx[g_rx_n], NRF24L01_PAYLOAD, "radio_link_test") != NRF24L01_PAYLOAD)
+                return 2;
             g_rx_n++;
         } else if (strncmp(line, "busy", 4) == 0) {
             g_busy = 1;
